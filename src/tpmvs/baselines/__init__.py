@@ -1,0 +1,1 @@
+"""tpmvs.baselines (under construction)."""

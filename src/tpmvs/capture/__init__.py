@@ -1,0 +1,1 @@
+"""tpmvs.capture (under construction)."""

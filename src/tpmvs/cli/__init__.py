@@ -1,0 +1,1 @@
+"""Command line: thin commands that parse options and call the layers below."""

@@ -1,0 +1,1 @@
+"""tpmvs.data (under construction)."""

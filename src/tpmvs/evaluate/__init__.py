@@ -1,0 +1,1 @@
+"""tpmvs.evaluate (under construction)."""

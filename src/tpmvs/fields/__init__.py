@@ -1,0 +1,1 @@
+"""tpmvs.fields (under construction)."""

@@ -1,0 +1,1 @@
+"""tpmvs.physics (under construction)."""

@@ -1,0 +1,1 @@
+"""tpmvs.polarimetry (under construction)."""

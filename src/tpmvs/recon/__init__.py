@@ -1,0 +1,1 @@
+"""tpmvs.recon (under construction)."""

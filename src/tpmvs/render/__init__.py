@@ -1,0 +1,1 @@
+"""tpmvs.render (under construction)."""

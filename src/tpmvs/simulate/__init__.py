@@ -1,0 +1,1 @@
+"""tpmvs.simulate (under construction)."""
