@@ -19,13 +19,28 @@ FORMAT = "tpmvs-scene/1"
 class Modality:
     """One self-contained multi-view set (``thermal/`` or ``visible/``).
 
+    What a loaded modality holds depends on its input ``kind``:
+
+    ============================  ==========  ==========  ======  ======
+    kind                          images      angles_rad  stokes  aolp
+    ============================  ==========  ==========  ======  ======
+    ``"polarizer_angles"``        yes         yes         yes     yes
+    ``"stokes"``                  None        None        yes     yes
+    ``"aolp_png"`` (MVAS maps)    None        None        None    yes
+    ============================  ==========  ==========  ======  ======
+
+    ``cameras``, ``scale_mat`` and ``masks`` are always filled. The writer needs
+    only the fields of the first columns marked for its kind (``images`` and
+    ``angles_rad``; ``stokes``; ``aolp``) plus those three.
+
     Attributes:
         name: ``"thermal"`` or ``"visible"``.
         cameras: one :class:`~tpmvs.geometry.Camera` per view, all of one size.
         scale_mat: ``(4, 4)`` IDR normalisation, ``x_world = scale_mat @ x_norm``.
         masks: ``(N, H, W)`` bool, True on the object.
         stokes: ``(N, H, W, 3)`` float32 linear Stokes ``(s0, s1, s2)`` in the image
-            frame of SPEC §1 (always present after loading).
+            frame of SPEC §1, in the modality's image units (None for
+            ``"aolp_png"``, where only the angle is known).
         images: ``(N, H, W, A)`` float32 intensities behind an ideal polarizer at
             ``angles_rad`` (channels-last), or None for Stokes/AoLP inputs.
         angles_rad: ``(A,)`` polarizer angles, radians, or None.
@@ -33,7 +48,8 @@ class Modality:
             from MVAS-style maps).
         kind: input kind of ``scene.json``: ``"polarizer_angles"``, ``"stokes"`` or
             ``"aolp_png"``.
-        meta: the modality's entry of ``scene.json`` (units, conversions, ...).
+        meta: the modality's entry of ``scene.json`` (units, ``encoding`` of the
+            images, ``polarizer_extinction_ratio``, ...; see docs/scene-format.md).
     """
 
     name: str
@@ -83,19 +99,30 @@ class GroundTruth:
         mesh_path: ``gt/mesh.ply`` (world units) or None.
         thermal_normals: ``(N, H, W, 3)`` float32 world-frame unit normals, NaN off
             the object, or None.
+        visible_normals: the same for the visible views (``gt/visible_normals/``).
     """
 
     mesh_path: Path | None = None
     thermal_normals: np.ndarray | None = None
+    visible_normals: np.ndarray | None = None
 
 
 @dataclass
 class Scene:
-    """A loaded ``tpmvs-scene/1`` folder."""
+    """A loaded ``tpmvs-scene/1`` folder.
+
+    Attributes:
+        root: the scene folder.
+        meta: the whole of ``scene.json``.
+        thermal: the thermal set; None only for a visible-only scene (e.g. an MVAS
+            data folder loaded as is).
+        visible: the optional visible set.
+        gt: ground truth, where the folder has it.
+    """
 
     root: Path
     meta: dict[str, Any]
-    thermal: Modality
+    thermal: Modality | None
     visible: Modality | None = None
     gt: GroundTruth = field(default_factory=GroundTruth)
 
