@@ -1,0 +1,146 @@
+"""Typed configuration of a simulated capture (sensor, temperatures, materials, noise).
+
+The resolved config is stored in ``scene.json`` under ``"simulation"`` by
+:func:`tpmvs.simulate.simulate_scene`, so a scene says how it was made.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from tpmvs.errors import InputError
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """A pinhole thermal camera; the default is a FLIR Boson 320 with a 15 mm lens."""
+
+    width: int = 320
+    """Image width in pixels."""
+    height: int = 256
+    """Image height in pixels."""
+    pitch_um: float = 12.0
+    """Pixel pitch in micrometres."""
+    focal_mm: float = 15.0
+    """Lens focal length in millimetres."""
+
+    @property
+    def f_px(self) -> float:
+        """Focal length in pixels (1250 for the Boson 320 with 15 mm)."""
+        return self.focal_mm * 1e3 / self.pitch_um
+
+    @property
+    def K(self) -> np.ndarray:
+        """``(3, 3)`` intrinsics with the principal point at the image centre."""
+        return np.array(
+            [[self.f_px, 0, (self.width - 1) / 2], [0, self.f_px, (self.height - 1) / 2], [0, 0, 1]]
+        )
+
+
+@dataclass(frozen=True)
+class HotSource:
+    """A hot sphere (a lamp, a radiator, a hot mug beside the object), seen by the object
+    only through specular reflection; it is not drawn in the images themselves."""
+
+    center_m: tuple[float, float, float]
+    """Centre in world coordinates (metres, z up, the object stands on z = 0)."""
+    radius_m: float
+    """Radius in metres."""
+    t_K: float
+    """Blackbody temperature in kelvin."""
+
+
+def hot_point_source(size_m: float, t_K: float = 373.15) -> HotSource:
+    """A small hot source up and to the side: a highlight on the object (e.g. a lamp)."""
+    return HotSource((1.5 * size_m, 0.0, 2.0 * size_m), 0.1 * size_m, t_K)
+
+
+def hot_neighbour(size_m: float, t_K: float = 333.15) -> HotSource:
+    """A large hot object standing next to the target (e.g. a warm mug)."""
+    return HotSource((0.0, 1.3 * size_m, 0.35 * size_m), 0.35 * size_m, t_K)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything that defines a simulated multi-view thermal polarization capture."""
+
+    n_views: int = 24
+    """Number of turntable views, evenly spaced in azimuth."""
+    elevation_deg: float = 20.0
+    """Camera elevation above the table plane, degrees."""
+    distance_m: float | None = None
+    """Camera-to-object-centre distance; None: the object fills ~``fill`` of the frame."""
+    fill: float = 0.7
+    """Fraction of the shorter image side the object's bounding sphere spans (auto distance)."""
+    sensor: Sensor = field(default_factory=Sensor)
+    """The thermal camera."""
+    t_object_K: float = 318.15
+    """Object temperature, kelvin (uniform over the object)."""
+    t_env_K: float = 296.15
+    """Temperature of the uniform blackbody environment, kelvin."""
+    eta: float | tuple[float, ...] = 1.5
+    """Refractive index in the band: one value, or one per part (the tumbler has 2)."""
+    band_m: tuple[float, float] = (8e-6, 14e-6)
+    """Sensor band, metres."""
+    reflect_env: bool = True
+    """Add the reflection of the environment (False: pure emission, for tests)."""
+    reflect_self: bool = True
+    """Mirror rays that hit the object itself reflect its own blackbody radiance."""
+    hot_sources: tuple[HotSource, ...] = ()
+    """Hot spheres reflected specularly by the object."""
+    extinction_ratio: float | None = None
+    """Polarizer extinction ratio (max/min transmission); None: an ideal polarizer."""
+    angles_deg: tuple[float, ...] = (0.0, 45.0, 90.0, 135.0)
+    """Polarizer angles, degrees, from +u towards +v."""
+    netd_K: float = 0.04
+    """Noise-equivalent temperature difference of one frame, kelvin (0: no noise)."""
+    n_average: int = 1
+    """Frames averaged per polarizer image (noise σ / sqrt(n_average))."""
+    counts14: bool = False
+    """Write images as 14-bit counts (uint16) instead of float32 radiance."""
+    seed: int = 0
+    """Seed of the noise generator: the same seed gives the same scene."""
+    visible: bool = False
+    """Also render visible polarization images with Mitsuba (needs ``tpmvs[visible]``)."""
+    material: str = "plastic"
+    """Visible material: plastic, glass, conductor or ceramic."""
+    visible_spp: int = 64
+    """Visible samples per pixel."""
+    stereo_baseline_m: float = 0.05
+    """Visible camera offset along the thermal camera's +x axis, metres."""
+
+    def __post_init__(self) -> None:
+        checks = {
+            "n_views": self.n_views >= 1,
+            "t_object_K": self.t_object_K > 0,
+            "t_env_K": self.t_env_K > 0,
+            "netd_K": self.netd_K >= 0,
+            "n_average": self.n_average >= 1,
+            "fill": 0 < self.fill <= 1,
+            "distance_m": self.distance_m is None or self.distance_m > 0,
+            "band_m": 0 < self.band_m[0] < self.band_m[1],
+            "extinction_ratio": self.extinction_ratio is None or self.extinction_ratio > 1,
+            "eta": all(e > 1 for e in self.etas),
+            "angles_deg": len({round(a % 180.0, 6) for a in self.angles_deg}) >= 3,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise InputError(name, f"invalid value {getattr(self, name)!r}")
+
+    @property
+    def etas(self) -> tuple[float, ...]:
+        """Refractive index per part."""
+        return tuple(self.eta) if isinstance(self.eta, (tuple, list)) else (float(self.eta),)
+
+    @property
+    def angles_rad(self) -> np.ndarray:
+        """``(A,)`` polarizer angles, radians."""
+        return np.deg2rad(np.asarray(self.angles_deg, dtype=np.float64))
+
+    def to_json(self) -> dict:
+        """The resolved config as plain JSON types (stored in ``scene.json``)."""
+        d = asdict(self)
+        d["sensor"]["f_px"] = self.sensor.f_px
+        return d

@@ -1,0 +1,197 @@
+"""A whole simulated capture: turntable cameras, thermal (and visible) views, ground
+truth, written as a ``tpmvs-scene/1`` folder through :func:`tpmvs.data.write_scene`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import trimesh
+from tqdm import tqdm
+
+from tpmvs import physics
+from tpmvs.data.types import GroundTruth, Modality, Scene
+from tpmvs.errors import InputError
+from tpmvs.geometry import Camera, bounding_sphere_scale_mat, turntable_cameras
+from tpmvs.simulate.config import SimConfig
+from tpmvs.simulate.raycast import MeshCaster
+from tpmvs.simulate.thermal import noise_sigma, render_thermal_view
+
+COUNTS_BITS = 14
+
+
+def auto_distance(mesh: trimesh.Trimesh, config: SimConfig) -> float:
+    """Camera distance (metres) at which the object's bounding sphere spans ``config.fill``
+    of the shorter image side."""
+    radius = 0.5 * float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
+    side = min(config.sensor.width, config.sensor.height)
+    # the sphere's angular radius is asin(r / d); its image half-size f·tan(asin(r / d))
+    half = np.arctan(0.5 * config.fill * side / config.sensor.f_px)
+    return radius / np.sin(half)
+
+
+def thermal_cameras(mesh: trimesh.Trimesh, config: SimConfig) -> list[Camera]:
+    """The turntable of ``config.n_views`` cameras around the object's bounding-box centre."""
+    d = config.distance_m if config.distance_m is not None else auto_distance(mesh, config)
+    s = config.sensor
+    target = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+    return turntable_cameras(
+        config.n_views, d, config.elevation_deg, s.K, s.width, s.height, target=target
+    )
+
+
+def counts_encoding(config: SimConfig) -> dict:
+    """``encoding`` of 14-bit counts (``radiance = gain · counts + offset``) whose range
+    holds every radiance of the scene with 25% head-room."""
+    temps = [config.t_object_K, config.t_env_K, *(s.t_K for s in config.hot_sources)]
+    top = 1.25 * float(physics.band_radiance(max(temps), *config.band_m))
+    return {
+        "file": "tiff",
+        "dtype": "uint16",
+        "gain": top / (2**COUNTS_BITS - 1),
+        "offset": 0.0,
+        "bits": COUNTS_BITS,
+    }
+
+
+def _thermal_meta(config: SimConfig) -> dict:
+    lo, hi = (round(b * 1e6, 3) for b in config.band_m)
+    meta = {
+        "image_units": f"W m^-2 sr^-1 ({lo:g}-{hi:g} um band radiance)",
+        "noise_sigma": noise_sigma(config) if config.netd_K > 0 else 0.0,
+    }
+    if config.extinction_ratio is not None:
+        meta["polarizer_extinction_ratio"] = config.extinction_ratio
+    if config.counts14:
+        meta["encoding"] = counts_encoding(config)
+    return meta
+
+
+def _check_parts(mesh: trimesh.Trimesh, config: SimConfig) -> None:
+    from tpmvs.simulate.objects import part_ids
+
+    n_parts = int(part_ids(mesh).max()) + 1
+    if len(config.etas) not in (1, n_parts):
+        raise InputError("eta", f"has {len(config.etas)} values but the mesh has {n_parts} parts")
+
+
+def render_thermal(
+    mesh: trimesh.Trimesh, cameras: list[Camera], config: SimConfig, progress: bool = True
+) -> dict[str, np.ndarray]:
+    """Thermal views of ``mesh`` (world units) from ``cameras``.
+
+    Returns:
+        ``images`` ``(N, H, W, A)`` float32 band radiance behind the polarizer,
+        ``stokes`` ``(N, H, W, 3)`` float32 noise-free image-frame Stokes,
+        ``masks`` ``(N, H, W)`` bool, ``normals`` ``(N, H, W, 3)`` float32 world normals
+        (NaN off the object). View ``i``'s noise comes from the seed ``(seed, i)``.
+    """
+    _check_parts(mesh, config)
+    caster = MeshCaster(mesh)
+    views = []
+    for i, cam in enumerate(
+        tqdm(cameras, desc="thermal views", unit="view", disable=not progress or None)
+    ):
+        rng = np.random.default_rng([config.seed, i])
+        views.append(render_thermal_view(caster, cam, config, rng))
+    return {
+        "images": np.stack([v.images for v in views]),
+        "stokes": np.stack([v.stokes for v in views]).astype(np.float32),
+        "masks": np.stack([v.mask for v in views]),
+        "normals": np.stack([v.normals for v in views]),
+    }
+
+
+def _visible_modality(mesh, cams, scale_mat, config, progress) -> Modality:
+    try:
+        from tpmvs.simulate import visible
+    except ModuleNotFoundError as e:
+        raise InputError(
+            "visible", f"the visible renderer (tpmvs.simulate.visible) is not available: {e}"
+        ) from e
+    R_s, t_s = np.eye(3), np.array([-config.stereo_baseline_m, 0.0, 0.0])
+    vcams = visible.visible_cameras(cams, R_s, t_s)
+    out = visible.render_visible(
+        mesh,
+        vcams,
+        material=config.material,
+        spp=config.visible_spp,
+        seed=config.seed,
+        progress=progress,
+    )
+    return Modality(
+        name="visible",
+        cameras=vcams,
+        scale_mat=scale_mat,
+        masks=out["masks"],
+        images=out["images"],
+        stokes=out.get("stokes"),
+        angles_rad=np.deg2rad([0.0, 45.0, 90.0, 135.0]),
+        meta={
+            "material": config.material,
+            "spp": config.visible_spp,
+            "stereo_R": R_s,
+            "stereo_t": t_s,
+        },
+    )
+
+
+def simulate_scene(
+    mesh: trimesh.Trimesh,
+    out: str | Path | None,
+    config: SimConfig | None = None,
+    progress: bool = True,
+) -> Scene:
+    """Simulate a turntable capture of ``mesh`` and write it to the folder ``out``.
+
+    Args:
+        mesh: the object in world units (metres), z-up, standing on z = 0 (see
+            :func:`tpmvs.simulate.load_object`); ``face_attributes["part"]`` picks
+            the η of each face.
+        out: scene folder to write (replaced if it is a scene), or None to only
+            return the scene.
+        config: the capture; None: :class:`SimConfig` defaults.
+        progress: show progress bars.
+
+    Returns:
+        The :class:`~tpmvs.data.types.Scene` (thermal modality with ``images``,
+        ``stokes``, ``aolp``; optional visible; ``gt.thermal_normals``).
+    """
+    config = config or SimConfig()
+    if len(mesh.faces) == 0:
+        raise InputError("mesh", "has no faces")
+    start = time.perf_counter()
+    cams = thermal_cameras(mesh, config)
+    scale_mat = bounding_sphere_scale_mat(mesh.vertices)
+    th = render_thermal(mesh, cams, config, progress)
+    from tpmvs import polarimetry
+
+    thermal = Modality(
+        name="thermal",
+        cameras=cams,
+        scale_mat=scale_mat,
+        masks=th["masks"],
+        stokes=th["stokes"],
+        images=th["images"],
+        angles_rad=config.angles_rad,
+        aolp=np.asarray(polarimetry.aolp(th["stokes"]), dtype=np.float32),
+        meta=_thermal_meta(config),
+    )
+    visible = _visible_modality(mesh, cams, scale_mat, config, progress) if config.visible else None
+    sim = {**config.to_json(), "seconds": round(time.perf_counter() - start, 3)}
+    meta = {"units": "m", "simulation": sim}
+    scene = Scene(
+        root=Path(out) if out is not None else Path("."),
+        meta=meta,
+        thermal=thermal,
+        visible=visible,
+        gt=GroundTruth(thermal_normals=th["normals"]),
+    )
+    if out is not None:
+        from tpmvs.data import write_scene
+
+        write_scene(out, scene, gt_mesh=mesh)
+        scene.gt.mesh_path = Path(out) / "gt" / "mesh.ply"
+    return scene
