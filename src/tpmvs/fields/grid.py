@@ -1,0 +1,248 @@
+"""A CPU-fast SDF: multiresolution dense feature grids + a tiny MLP + a sphere base.
+
+``sdf(x) = |x| - r0 + MLP([x, grid features(x)])``. The last MLP layer starts at
+zero, so at initialisation the field *is* the sphere of radius ``r0`` (geometric
+initialisation without the IDR weight recipe). Grid features are gathered by
+trilinear interpolation written with ``index_select`` (not ``grid_sample``) so
+that the Eikonal term can back-propagate through ``∇sdf`` (double backward).
+
+Coordinates are normalised (inside the unit sphere); the grids cover
+``[-bound, bound]³`` and clamp outside it, where the sphere base keeps the SDF
+sensible. Levels are enabled coarse-to-fine by :meth:`GridSDF.set_step`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from tpmvs.errors import InputError
+
+_CORNERS = torch.tensor(
+    [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=torch.long
+)  # (8, 3)
+
+
+@dataclass
+class GridFieldConfig:
+    """Options of :class:`GridSDF` (all lengths in normalised units)."""
+
+    n_levels: int = 5
+    """number of grid levels, resolutions geometric from ``base_res`` to ``max_res``."""
+    base_res: int = 16
+    """vertices per axis of the coarsest level."""
+    max_res: int = 128
+    """vertices per axis of the finest level."""
+    n_features: int = 2
+    """features stored per vertex and level."""
+    hidden: int = 64
+    """width of the MLP's hidden layers."""
+    n_hidden_layers: int = 1
+    """number of hidden layers of the MLP."""
+    feature_dim: int = 0
+    """extra outputs besides the SDF (for rendering networks)."""
+    init_radius: float = 0.5
+    """radius of the sphere the field starts as."""
+    bound: float = 1.0
+    """half-size of the cube the grids cover."""
+    gradient: str = "analytic"
+    """``"analytic"`` (forward-mode, cheapest), ``"autograd"`` or ``"fd"`` (central
+    finite differences of step ``fd_step``)."""
+    fd_step: float = 2e-3
+    """finite-difference step, normalised units (a fraction of the finest cell)."""
+    c2f_start: int = 2
+    """levels active at step 0 (coarse-to-fine)."""
+    c2f_every: int = 0
+    """enable one more level every this many steps (0: all levels from the start)."""
+
+
+class GridSDF(nn.Module):
+    """Signed distance field on multiresolution dense grids (see module docstring).
+
+    Args:
+        cfg: a :class:`GridFieldConfig`.
+    """
+
+    def __init__(self, cfg: GridFieldConfig | None = None) -> None:
+        super().__init__()
+        cfg = cfg or GridFieldConfig()
+        _check_config(cfg)
+        self.cfg = cfg
+        self.feature_dim = cfg.feature_dim
+        growth = (cfg.max_res / cfg.base_res) ** (1 / max(cfg.n_levels - 1, 1))
+        self.resolutions = [round(cfg.base_res * growth**lvl) for lvl in range(cfg.n_levels)]
+        sizes = [r**3 for r in self.resolutions]
+        offsets = torch.tensor([0, *sizes[:-1]]).cumsum(0)
+        self.register_buffer("offsets", offsets, persistent=False)
+        self.table = nn.Parameter(torch.empty(sum(sizes), cfg.n_features).uniform_(-1e-4, 1e-4))
+        layers: list[nn.Module] = []
+        width = 3 + cfg.n_levels * cfg.n_features
+        for _ in range(cfg.n_hidden_layers):
+            layers += [nn.Linear(width, cfg.hidden), nn.Softplus(beta=100)]
+            width = cfg.hidden
+        last = nn.Linear(width, 1 + cfg.feature_dim)
+        nn.init.zeros_(last.weight)
+        nn.init.zeros_(last.bias)
+        self.mlp = nn.Sequential(*layers, last)
+        self.register_buffer("level_mask", torch.ones(cfg.n_levels), persistent=False)
+        self.set_step(0)
+
+    def set_step(self, step: int) -> None:
+        """Coarse-to-fine: enable ``c2f_start + step // c2f_every`` levels."""
+        cfg = self.cfg
+        n = cfg.n_levels if cfg.c2f_every <= 0 else cfg.c2f_start + step // cfg.c2f_every
+        n = max(1, min(cfg.n_levels, n))
+        self.level_mask.zero_()
+        self.level_mask[:n] = 1.0
+        self.active_levels = n
+
+    def encode(self, x: torch.Tensor, with_grad: bool = False):
+        """Trilinearly interpolated features ``(N, n_levels * n_features)`` of ``x`` ``(N, 3)``.
+
+        With ``with_grad`` also returns their analytic Jacobian ``(N, C, 3)``.
+        """
+        b = self.cfg.bound
+        u = ((x.clamp(-b, b) + b) / (2 * b)).to(self.table.dtype)  # (N, 3) in [0, 1]
+        inside = ((x > -b) & (x < b)).to(u.dtype)  # clamping kills the gradient outside
+        corners = _CORNERS.to(x.device)
+        sel = corners.bool()
+        feats_out, grads_out = [], []
+        n_f = self.cfg.n_features
+        for lvl, res in enumerate(self.resolutions):
+            if lvl >= self.active_levels:
+                feats_out.append(u.new_zeros(len(u), n_f))
+                grads_out.append(u.new_zeros(len(u), n_f, 3))
+                continue
+            p = u * (res - 1)
+            p0 = p.detach().floor().clamp(0, res - 2)
+            f = p - p0  # (N, 3) fractional position, differentiable in x
+            idx = p0.long()[:, None, :] + corners  # (N, 8, 3)
+            flat = idx[..., 0] + res * (idx[..., 1] + res * idx[..., 2]) + self.offsets[lvl]
+            table = self.table.index_select(0, flat.reshape(-1)).view(len(u), 8, n_f)
+            fac = torch.where(sel, f[:, None, :], 1 - f[:, None, :])  # (N, 8, 3)
+            w = fac.prod(-1)  # (N, 8)
+            feats_out.append((w[..., None] * table).sum(1))
+            if with_grad:
+                sign = sel.to(u.dtype) * 2 - 1  # d fac / d f
+                # d w / d f_d = sign_d * prod of the other two factors
+                dw = torch.stack(
+                    [sign[:, d] * fac[..., (d + 1) % 3] * fac[..., (d + 2) % 3] for d in range(3)],
+                    dim=-1,
+                )  # (N, 8, 3)
+                scale = (res - 1) / (2 * b) * inside  # d f / d x, (N, 3)
+                grads_out.append(torch.einsum("ncf,ncd->nfd", table, dw) * scale[:, None, :])
+        enc = torch.cat(feats_out, dim=-1)
+        if not with_grad:
+            return enc
+        return enc, torch.cat(grads_out, dim=1)
+
+    def _analytic(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """SDF ``(N,)`` and gradient ``(N, 3)`` by forward-mode differentiation."""
+        enc, denc = self.encode(x, with_grad=True)
+        h = torch.cat([x, enc], dim=-1)
+        eye = torch.eye(3, dtype=x.dtype, device=x.device).expand(len(x), 3, 3)
+        jac = torch.cat([eye, denc], dim=1)  # (N, C, 3): d h / d x
+        layers = list(self.mlp)
+        for i, layer in enumerate(layers):
+            if isinstance(layer, nn.Linear):
+                last = i == len(layers) - 1
+                w = layer.weight[:1] if last else layer.weight
+                h = torch.nn.functional.linear(h, w, layer.bias[:1] if last else layer.bias)
+                jac = torch.einsum("oc,ncd->nod", w, jac)
+            else:  # Softplus(beta): derivative sigmoid(beta h), 1 where torch's is linear
+                bh = layer.beta * h
+                ds = torch.where(bh > layer.threshold, torch.ones_like(bh), torch.sigmoid(bh))
+                jac = jac * ds[..., None]
+                h = layer(h)
+        r = x.norm(dim=-1, keepdim=True)
+        s = h[:, 0] + r[:, 0] - self.cfg.init_radius
+        g = jac[:, 0] + x / r.clamp_min(1e-12)
+        return s, g
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """``(N, 1 + feature_dim)``: SDF then features."""
+        if x.ndim != 2 or x.shape[-1] != 3:
+            raise InputError("x", f"expected points of shape (N, 3), got {tuple(x.shape)}")
+        h = self.mlp(torch.cat([x, self.encode(x)], dim=-1))
+        base = x.norm(dim=-1, keepdim=True) - self.cfg.init_radius
+        return torch.cat([h[:, :1] + base, h[:, 1:]], dim=-1)
+
+    def sdf(self, x: torch.Tensor) -> torch.Tensor:
+        """Signed distance ``(N,)`` at normalised points ``x`` ``(N, 3)``."""
+        return self.forward(x)[:, 0]
+
+    def sdf_and_feature(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``((N,), (N, feature_dim))``."""
+        out = self.forward(x)
+        return out[:, 0], out[:, 1:]
+
+    def sdf_and_gradient(
+        self, x: torch.Tensor, create_graph: bool = False
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """SDF ``(N,)`` and its spatial gradient ``(N, 3)``.
+
+        With ``cfg.gradient == "fd"`` the gradient is a central difference (six
+        extra evaluations, differentiable in the parameters by construction).
+        """
+        if self.cfg.gradient == "analytic":
+            s, g = self._analytic(x)
+            if not create_graph:
+                s, g = s.detach(), g.detach()
+            return s, g
+        if self.cfg.gradient == "fd":
+            h = self.cfg.fd_step
+            eye = torch.eye(3, dtype=x.dtype, device=x.device) * h
+            pts = torch.cat([x[:, None, :] + eye, x[:, None, :] - eye], dim=1).reshape(-1, 3)
+            s_all = self.sdf(torch.cat([x, pts], dim=0))
+            s, pm = s_all[: len(x)], s_all[len(x) :].view(len(x), 2, 3)
+            g = (pm[:, 0] - pm[:, 1]) / (2 * h)
+            if not create_graph:
+                s, g = s.detach(), g.detach()
+            return s, g
+        with torch.enable_grad():
+            xg = x if x.requires_grad else x.detach().requires_grad_(True)
+            s = self.sdf(xg)
+            (g,) = torch.autograd.grad(s.sum(), xg, create_graph=create_graph)
+        if not create_graph:
+            s = s.detach()
+        return s, g
+
+    def tv_loss(self) -> torch.Tensor:
+        """Mean squared difference of neighbouring grid features over active levels
+        (a smoothness prior; scale-free across levels by multiplying with ``res``)."""
+        total = self.table.new_zeros(())
+        for lvl, res in enumerate(self.resolutions[: self.active_levels]):
+            start = int(self.offsets[lvl])
+            g = self.table[start : start + res**3].view(res, res, res, -1)  # (z, y, x, F)
+            for d in range(3):
+                total = total + g.diff(dim=d).pow(2).mean() * res
+        return total
+
+
+def _check_config(cfg: GridFieldConfig) -> None:
+    if cfg.n_levels < 1:
+        raise InputError("n_levels", f"must be at least 1, got {cfg.n_levels}")
+    if not 2 <= cfg.base_res <= cfg.max_res:
+        raise InputError("base_res", f"need 2 <= base_res <= max_res, got {cfg.base_res}")
+    if cfg.gradient not in ("analytic", "autograd", "fd"):
+        raise InputError("gradient", f"must be analytic, autograd or fd, got {cfg.gradient!r}")
+    if cfg.max_res**3 * cfg.n_levels > 64 * 1024**2:
+        raise InputError("max_res", f"{cfg.max_res}^3 x {cfg.n_levels} levels is too big")
+
+
+def make_grid_field(cfg: object | None = None) -> GridSDF:
+    """Build a :class:`GridSDF` from any config object: fields of
+    :class:`GridFieldConfig` present on ``cfg`` (or on ``cfg.grid``) are used,
+    the others take their defaults.
+    """
+    src = getattr(cfg, "grid", cfg)
+    if isinstance(src, GridFieldConfig):
+        return GridSDF(src)
+    names = GridFieldConfig.__dataclass_fields__
+    if isinstance(src, dict):
+        kwargs = {k: v for k, v in src.items() if k in names}
+    else:
+        kwargs = {k: getattr(src, k) for k in names if src is not None and hasattr(src, k)}
+    return GridSDF(GridFieldConfig(**kwargs))
