@@ -137,7 +137,13 @@ def test_bad_inputs_are_named():
         GridSDF().sdf(torch.zeros(4, 2))
 
 
-def test_make_grid_field_reads_any_config():
-    f = make_grid_field({"max_res": 32, "n_levels": 3, "unrelated": 1})
+def test_make_field_dispatches_to_the_grid():
+    from tpmvs.fields import FieldConfig, SDFField, make_field
+
+    cfg = FieldConfig(kind="grid", init_radius=0.3, grid_options={"max_res": 32, "n_levels": 3})
+    f = make_field(cfg)
+    assert isinstance(f, GridSDF) and isinstance(f, SDFField)
     assert f.resolutions[-1] == 32 and len(f.resolutions) == 3
-    assert isinstance(make_grid_field(None), GridSDF)
+    assert abs(f.sdf(torch.zeros(1, 3)).item() + 0.3) < 1e-6
+    with pytest.raises(InputError, match="grid_options"):
+        make_grid_field(FieldConfig(kind="grid", grid_options={"max_resolution": 3}))

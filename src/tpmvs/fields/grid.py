@@ -19,6 +19,7 @@ import torch
 from torch import nn
 
 from tpmvs.errors import InputError
+from tpmvs.fields.base import SDFField
 
 _CORNERS = torch.tensor(
     [[i, j, k] for i in (0, 1) for j in (0, 1) for k in (0, 1)], dtype=torch.long
@@ -58,7 +59,7 @@ class GridFieldConfig:
     """enable one more level every this many steps (0: all levels from the start)."""
 
 
-class GridSDF(nn.Module):
+class GridSDF(SDFField):
     """Signed distance field on multiresolution dense grids (see module docstring).
 
     Args:
@@ -161,7 +162,7 @@ class GridSDF(nn.Module):
         g = jac[:, 0] + x / r.clamp_min(1e-12)
         return s, g
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def _raw(self, x: torch.Tensor) -> torch.Tensor:
         """``(N, 1 + feature_dim)``: SDF then features."""
         if x.ndim != 2 or x.shape[-1] != 3:
             raise InputError("x", f"expected points of shape (N, 3), got {tuple(x.shape)}")
@@ -171,15 +172,15 @@ class GridSDF(nn.Module):
 
     def sdf(self, x: torch.Tensor) -> torch.Tensor:
         """Signed distance ``(N,)`` at normalised points ``x`` ``(N, 3)``."""
-        return self.forward(x)[:, 0]
+        return self._raw(x)[:, 0]
 
     def sdf_and_feature(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``((N,), (N, feature_dim))``."""
-        out = self.forward(x)
+        out = self._raw(x)
         return out[:, 0], out[:, 1:]
 
     def sdf_and_gradient(
-        self, x: torch.Tensor, create_graph: bool = False
+        self, x: torch.Tensor, create_graph: bool = True
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """SDF ``(N,)`` and its spatial gradient ``(N, 3)``.
 
@@ -233,16 +234,21 @@ def _check_config(cfg: GridFieldConfig) -> None:
 
 
 def make_grid_field(cfg: object | None = None) -> GridSDF:
-    """Build a :class:`GridSDF` from any config object: fields of
-    :class:`GridFieldConfig` present on ``cfg`` (or on ``cfg.grid``) are used,
-    the others take their defaults.
+    """Build a :class:`GridSDF` from a :class:`tpmvs.fields.FieldConfig`.
+
+    Options come from ``cfg.grid_options`` (a dict of :class:`GridFieldConfig`
+    fields; unknown names are an error), ``init_radius`` and ``feature_dim`` from
+    ``cfg`` itself. A :class:`GridFieldConfig` or a plain dict is accepted too.
     """
-    src = getattr(cfg, "grid", cfg)
-    if isinstance(src, GridFieldConfig):
-        return GridSDF(src)
+    if isinstance(cfg, GridFieldConfig):
+        return GridSDF(cfg)
     names = GridFieldConfig.__dataclass_fields__
-    if isinstance(src, dict):
-        kwargs = {k: v for k, v in src.items() if k in names}
+    if isinstance(cfg, dict):
+        opts = dict(cfg)
     else:
-        kwargs = {k: getattr(src, k) for k in names if src is not None and hasattr(src, k)}
-    return GridSDF(GridFieldConfig(**kwargs))
+        opts = {k: getattr(cfg, k) for k in ("init_radius", "feature_dim") if hasattr(cfg, k)}
+        opts.update(getattr(cfg, "grid_options", None) or {})
+    unknown = sorted(set(opts) - set(names))
+    if unknown:
+        raise InputError("grid_options", f"unknown option(s) {unknown}; known: {sorted(names)}")
+    return GridSDF(GridFieldConfig(**opts))
