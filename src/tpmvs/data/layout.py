@@ -94,6 +94,13 @@ class Encoding:
         counts = np.rint((np.asarray(values, np.float64) - self.offset) / self.gain)
         return np.clip(counts, 0, self.max_count).astype(self.dtype)
 
+    def n_clipped(self, values: np.ndarray) -> int:
+        """How many of ``values`` fall outside the count range (0 for float32)."""
+        if self.dtype == "float32":
+            return 0
+        counts = np.rint((np.asarray(values, np.float64) - self.offset) / self.gain)
+        return int(np.sum((counts < 0) | (counts > self.max_count)))
+
     def to_json(self) -> dict[str, Any]:
         d: dict[str, Any] = {"file": self.file, "dtype": self.dtype}
         if self.dtype != "float32":

@@ -88,11 +88,13 @@ def parse_angles(
     if a.ndim != 1 or not np.isfinite(a).all():
         rep.error(jpath, f"{where}.polarizer_angles_deg must be a list of numbers, got {deg!r}")
         return None
-    distinct = np.unique(np.round(np.mod(a, 180.0), 6) % 180.0)
-    if len(distinct) < 3:
+    from tpmvs.polarimetry import distinct_angles_mod_pi
+
+    distinct = distinct_angles_mod_pi(np.deg2rad(a)) if a.size else 0
+    if distinct < 3:
         rep.error(
             jpath,
-            f"{where}.polarizer_angles_deg {deg} has {len(distinct)} distinct angles mod 180°: "
+            f"{where}.polarizer_angles_deg {deg} has {distinct} distinct angles mod 180°: "
             "the linear Stokes vector needs at least 3",
         )
         return None

@@ -151,6 +151,10 @@ def _view_writer(m: Modality, entry: dict[str, Any], name: str, nhw: tuple[int, 
     def write_images(d: Path, i: int) -> None:
         for k, a in enumerate(deg):
             stored = enc.encode(images[i, ..., k])
+            if enc.dtype != "float32":  # say so in scene.json when counts saturate
+                n_clip = enc.n_clipped(images[i, ..., k])
+                if n_clip:
+                    entry["saturated_pixels"] = entry.get("saturated_pixels", 0) + n_clip
             p = L.image_path(d, i, a, enc.file)
             if enc.file == "tiff":
                 tifffile.imwrite(p, stored)
