@@ -1,0 +1,161 @@
+"""Typed training configuration and the named presets (``small``, ``fast``, ``paper``).
+
+``paper`` is SPEC §4 verbatim. ``small`` is the same method sized for a CPU.
+``fast`` starts as a copy of ``small``; the fast-preset module replaces the
+entry. One epoch is ``steps_per_epoch`` iterations (default: as many as
+views, IDR's one-image-per-iteration convention), each of ``batch_pixels``
+pixels drawn from all views.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from tpmvs.errors import InputError
+from tpmvs.fields.base import FieldConfig
+from tpmvs.render.tracing import TraceConfig
+from tpmvs.render.visibility import VisibilityConfig
+
+
+@dataclass
+class TrainConfig:
+    """Everything the trainer needs besides the scene."""
+
+    method: str = "tpmvs"
+    """Data term: ``tpmvs`` (TSC), or a registered baseline (``mvas``, ``idr``)."""
+    modality: str = "thermal"
+    """Which modality of the scene to fit."""
+    field: FieldConfig = dataclasses.field(default_factory=FieldConfig)
+    """The SDF network."""
+    epochs: int = 50
+    """Number of epochs."""
+    steps_per_epoch: int | None = None
+    """Iterations per epoch; None: the number of views."""
+    batch_pixels: int = 4096
+    """Pixels per iteration, drawn from all views."""
+    pixel_sampling: str = "uniform"
+    """``uniform`` over all pixels, or ``mask``: ``mask_fraction`` from inside masks."""
+    mask_fraction: float = 0.5
+    """Share of in-mask pixels for ``pixel_sampling="mask"``."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    lr_final_factor: float = 1.0
+    """Learning rate at the end as a fraction of ``lr`` (exponential decay; 1: constant)."""
+    lambda_silhouette: float = 50.0
+    """Initial silhouette weight λ₁."""
+    silhouette_decay: float = 0.5
+    """Factor applied to λ₁ every ``silhouette_every`` epochs."""
+    silhouette_every: int = 10
+    """Epochs between λ₁ decays."""
+    lambda_eikonal: float = 0.1
+    """Eikonal weight λ₂."""
+    eikonal_points: int | None = None
+    """Uniform Eikonal samples in [-1, 1]³ per iteration; None: ``batch_pixels``."""
+    alpha_init: float = 50.0
+    """Initial silhouette sharpness α."""
+    alpha_factor: float = 2.0
+    """Factor applied to α every ``alpha_every`` epochs."""
+    alpha_every: int = 10
+    """Epochs between α increases."""
+    alpha_max: float = 1600.0
+    """Cap on α."""
+    visibility: str = "trace"
+    """``trace`` (march towards each camera) or ``depth`` (``tpmvs.render.depth_visibility``)."""
+    tsc_weighting: str = "none"
+    """``none`` or ``reliability`` (``tpmvs.recon.reliability.aolp_reliability`` weights)."""
+    reliability_noise: float | None = None
+    """Noise level handed to ``aolp_reliability`` (s0 units); None: its default."""
+    trace: TraceConfig = dataclasses.field(default_factory=TraceConfig)
+    """Sphere tracer of the camera rays."""
+    vis: VisibilityConfig = dataclasses.field(default_factory=VisibilityConfig)
+    """Occlusion tracer of the visibility test."""
+    mesh_resolution: int = 256
+    """Marching-cubes grid points per axis over [-1, 1]³."""
+    largest_component: bool = True
+    """Keep only the largest connected component of the mesh."""
+    normal_maps: bool = True
+    """Write the normal map of every view at the end."""
+    seed: int = 0
+    """Random seed (parameters, pixel sampling, Eikonal points)."""
+    device: str = "auto"
+    """``auto``, ``cpu``, ``cuda`` or any torch device string."""
+    checkpoint_minutes: float = 5.0
+    """Wall minutes between checkpoints (also written at the end and on Ctrl-C)."""
+    max_minutes: float | None = None
+    """Stop training after this many wall minutes (then extract the mesh)."""
+    tensorboard: bool = False
+    """Write a TensorBoard log under ``OUT/tb`` (needs ``tensorboard``)."""
+    progress: bool = True
+    """Show a tqdm progress bar."""
+    log_every: int = 10
+    """Iterations between log records."""
+    max_rollbacks: int = 20
+    """NaN guard: give up after this many roll-backs to the last good state."""
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (tuples become lists)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> TrainConfig:
+        """Inverse of :meth:`to_dict`; unknown keys raise :class:`InputError`."""
+        return _build(cls, d, "config")
+
+    def replace(self, **changes: Any) -> TrainConfig:
+        """Copy with top-level fields changed (``field.width=...`` style not needed)."""
+        return dataclasses.replace(copy.deepcopy(self), **changes)
+
+
+def _build(cls, d: dict[str, Any], where: str):
+    if not isinstance(d, dict):
+        raise InputError(where, f"expected a mapping, got {type(d).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(d) - set(fields))
+    if unknown:
+        raise InputError(where, f"unknown option(s) {unknown}; known: {sorted(fields)}")
+    kw = {}
+    for name, value in d.items():
+        default = getattr(cls(), name)
+        if dataclasses.is_dataclass(default):
+            value = _build(type(default), value, f"{where}.{name}")
+        elif isinstance(default, tuple):
+            value = tuple(value)
+        kw[name] = value
+    return cls(**kw)
+
+
+_SMALL = TrainConfig(
+    field=FieldConfig(width=128, n_freqs=6),
+    epochs=30,
+    steps_per_epoch=20,
+    batch_pixels=512,
+    pixel_sampling="mask",
+    lr_final_factor=0.3,
+    silhouette_every=6,
+    alpha_every=6,
+    eikonal_points=256,
+    trace=TraceConfig(n_steps=24, n_samples=48, n_secant=6),
+    vis=VisibilityConfig(n_steps=16),
+    mesh_resolution=128,
+)
+
+PRESETS: dict[str, TrainConfig] = {
+    "small": _SMALL,
+    "fast": copy.deepcopy(_SMALL),
+    "paper": TrainConfig(mesh_resolution=512),
+}
+"""Named presets; :func:`preset` returns a private copy."""
+
+
+def preset(name: str) -> TrainConfig:
+    """A fresh copy of ``PRESETS[name]``.
+
+    Raises:
+        InputError: for an unknown preset name.
+    """
+    if name not in PRESETS:
+        raise InputError("preset", f"unknown preset {name!r}; use one of {sorted(PRESETS)}")
+    return copy.deepcopy(PRESETS[name])

@@ -1,0 +1,91 @@
+"""The loss terms of SPEC §4, one function each, and their schedules."""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+
+
+def projected_tangents(aolp: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+    """World-frame projected tangents ``t_i(φ) = sin φ r₁ − cos φ r₂`` (SPEC §1).
+
+    Args:
+        aolp: ``(P, V)`` azimuth φ (radians) observed for each point in each view.
+        R: ``(V, 3, 3)`` world-to-camera rotations; ``r₁, r₂`` are rows 0 and 1.
+
+    Returns:
+        ``(P, V, 3)`` unit vectors; ``nᵀt = 0`` for the true normal ``n``.
+    """
+    s, c = torch.sin(aolp)[..., None], torch.cos(aolp)[..., None]
+    return s * R[None, :, 0, :] - c * R[None, :, 1, :]
+
+
+def tsc_loss(
+    normals: torch.Tensor,
+    tangents: torch.Tensor,
+    vis: torch.Tensor,
+    weights: torch.Tensor | None = None,
+) -> torch.Tensor:
+    """Tangent space consistency: mean over points of ``Σᵢ Φᵢwᵢ(nᵀtᵢ)² / Σᵢ Φᵢwᵢ``.
+
+    Args:
+        normals: ``(P, 3)`` unit normals (world frame, equal to normalised frame).
+        tangents: ``(P, V, 3)`` projected tangents of each view.
+        vis: ``(P, V)`` bool visibility ``Φ``.
+        weights: ``(P, V)`` non-negative per-observation weights (default 1).
+
+    Returns:
+        Scalar; points seen by no view (zero total weight) are left out, and the
+        loss is 0 (still attached to ``normals``) when none remains.
+    """
+    w = vis.to(normals.dtype)
+    if weights is not None:
+        w = w * weights.to(normals.dtype)
+    e = torch.einsum("pc,pvc->pv", normals, tangents.to(normals.dtype)) ** 2
+    total = w.sum(1)
+    keep = total > 0
+    if not bool(keep.any()):
+        return normals.sum() * 0.0
+    return ((w * e).sum(1)[keep] / total[keep]).mean()
+
+
+def silhouette_loss(
+    f_star: torch.Tensor, in_mask: torch.Tensor, alpha: float, n_pixels: int
+) -> torch.Tensor:
+    """IDR mask loss ``Σ BCE(M, σ(−α f*)) / (α · n_pixels)``.
+
+    Inside the mask ↔ negative SDF: a pixel in the mask whose ray missed pushes
+    its minimum SDF ``f*`` below zero, one outside pushes it above.
+
+    Args:
+        f_star: ``(Q,)`` minimum SDF along the rays of the pixels that did not
+            hit or lie outside the mask.
+        in_mask: ``(Q,)`` bool mask value of those pixels.
+        alpha: sharpness α.
+        n_pixels: number of pixels in the batch (the normaliser).
+    """
+    if f_star.numel() == 0:
+        return f_star.sum() * 0.0
+    bce = F.binary_cross_entropy_with_logits(
+        -alpha * f_star, in_mask.to(f_star.dtype), reduction="sum"
+    )
+    return bce / (alpha * max(int(n_pixels), 1))
+
+
+def eikonal_loss(gradients: torch.Tensor) -> torch.Tensor:
+    """``mean((‖∇f‖ − 1)²)`` over ``(N, 3)`` gradients."""
+    if gradients.numel() == 0:
+        return gradients.sum() * 0.0
+    return ((gradients.norm(dim=-1) - 1.0) ** 2).mean()
+
+
+def step_schedule(start: float, factor: float, every: int, epoch: int, cap: float | None) -> float:
+    """``start · factor^⌊epoch / every⌋``, clipped to ``cap`` (above or below).
+
+    Silhouette weight: ``step_schedule(50, 0.5, 10, epoch, None)``; IDR's α:
+    ``step_schedule(50, 2, k, epoch, cap)``.
+    """
+    value = start * factor ** (epoch // max(every, 1))
+    if cap is None:
+        return value
+    return min(value, cap) if factor >= 1 else max(value, cap)

@@ -1,0 +1,164 @@
+"""Method plug-ins: the data term of the loss.
+
+The trainer owns ray tracing, the silhouette and Eikonal terms and the
+schedules for every method; a :class:`Method` adds its data term. Register a
+new one with :func:`register_method`; :func:`make_method` imports
+``tpmvs.baselines`` lazily so that the baselines can register ``mvas`` and ``idr``.
+
+What a method receives each iteration:
+
+* :class:`PixelBatch` ``batch`` — the sampled pixels (B of them): ``view_ids``
+  ``(B,)`` long, ``uv`` ``(B, 2)`` pixel coords (column, row), ``flat`` ``(B,)``
+  long index ``v·W + u`` into that view, ``origins``/``dirs`` ``(B, 3)``
+  normalised rays, ``mask`` ``(B,)`` bool.
+* :class:`Surface` ``surface`` — for the ``M`` batch pixels whose ray hits the
+  field inside the mask: ``sel`` ``(M,)`` their indices into the batch,
+  ``points`` ``(M, 3)`` surface points differentiable in θ (IDR formula),
+  ``gradients`` ``(M, 3)`` ``∇ₓf`` at them (differentiable), ``normals``
+  ``(M, 3)`` unit ``∇f/‖∇f‖``, ``features`` ``(M, F)`` field features
+  (``F = field.feature_dim``), and, when the method sets
+  ``needs_visibility``, ``projection`` (nearest pixel of every point in every
+  view, :class:`tpmvs.render.Projection`) and ``vis`` ``(M, V)`` bool.
+  Also ``hit`` ``(B,)`` bool (network hit, any mask) and ``f_star`` ``(B,)``
+  (min SDF along the ray, differentiable, valid where ``~(hit & mask)``).
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from tpmvs.errors import InputError
+from tpmvs.recon.losses import projected_tangents, tsc_loss
+from tpmvs.render.views import ViewSet
+
+
+@dataclass
+class PixelBatch:
+    """Sampled pixels of one iteration (see the module docstring)."""
+
+    view_ids: torch.Tensor
+    uv: torch.Tensor
+    flat: torch.Tensor
+    origins: torch.Tensor
+    dirs: torch.Tensor
+    mask: torch.Tensor
+
+
+@dataclass
+class Surface:
+    """Surface quantities of one iteration (see the module docstring)."""
+
+    sel: torch.Tensor
+    points: torch.Tensor
+    gradients: torch.Tensor
+    normals: torch.Tensor
+    features: torch.Tensor
+    hit: torch.Tensor
+    f_star: torch.Tensor
+    projection: object | None = None
+    vis: torch.Tensor | None = None
+
+
+class Method:
+    """Base class of a data term.
+
+    Attributes:
+        name: registry key.
+        needs_visibility: the trainer fills ``surface.projection`` and ``surface.vis``.
+        feature_dim: field features the method needs (the trainer sizes the field).
+    """
+
+    name = "base"
+    needs_visibility = False
+    feature_dim = 0
+
+    def prepare(self, modality, views: ViewSet, config) -> None:
+        """Move the observations it needs to ``views``' device (called once).
+
+        Args:
+            modality: :class:`tpmvs.data.types.Modality` being fitted.
+            views: its cameras and masks as tensors (normalised coordinates).
+            config: the :class:`tpmvs.recon.config.TrainConfig`.
+        """
+        self.views = views
+
+    def extra_modules(self) -> dict[str, nn.Module]:
+        """Trainable networks besides the field (optimised and checkpointed too)."""
+        return {}
+
+    def loss(self, batch: PixelBatch, surface: Surface) -> dict[str, torch.Tensor]:
+        """Weighted data terms; the trainer adds them to the total loss."""
+        raise NotImplementedError
+
+
+class TSCMethod(Method):
+    """The paper's data term: TSC on the thermal AoLP (AoLP = φ, no ambiguity)."""
+
+    name = "tpmvs"
+    needs_visibility = True
+
+    def prepare(self, modality, views: ViewSet, config) -> None:
+        super().prepare(modality, views, config)
+        if modality.aolp is None:
+            raise InputError("modality", f"{modality.name!r} has no AoLP maps")
+        self.aolp = torch.as_tensor(modality.aolp, device=views.K.device, dtype=views.K.dtype)
+        self.weights = None
+        if config.tsc_weighting == "reliability":
+            self.weights = reliability_maps(modality, views, config.reliability_noise)
+        elif config.tsc_weighting != "none":
+            raise InputError("tsc_weighting", f"use 'none' or 'reliability', got "
+                             f"{config.tsc_weighting!r}")  # fmt: skip
+
+    def observed_aolp(self, surface: Surface) -> torch.Tensor:
+        """``(M, V)`` AoLP at the projection of every surface point in every view."""
+        return self.views.lookup(self.aolp, surface.projection.flat)
+
+    def loss(self, batch: PixelBatch, surface: Surface) -> dict[str, torch.Tensor]:
+        phi = self.observed_aolp(surface)
+        tangents = projected_tangents(phi, self.views.R)
+        w = None
+        if self.weights is not None:
+            w = self.views.lookup(self.weights, surface.projection.flat)
+        return {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
+
+
+def reliability_maps(modality, views: ViewSet, noise: float | None) -> torch.Tensor:
+    """``(V, H, W)`` TSC weights from ``tpmvs.recon.reliability.aolp_reliability``."""
+    from tpmvs.recon.reliability import aolp_reliability
+
+    if modality.stokes is None:
+        raise InputError("tsc_weighting", "'reliability' needs Stokes images in the scene")
+    st = torch.as_tensor(modality.stokes, device=views.K.device, dtype=views.K.dtype)
+    s0 = st[..., 0]
+    dolp = torch.where(s0 > 0, st[..., 1:].norm(dim=-1) / s0.clamp_min(1e-30), 0.0)
+    w = aolp_reliability(dolp, s0, noise)
+    return torch.as_tensor(w, device=views.K.device, dtype=views.K.dtype)
+
+
+METHODS: dict[str, type[Method]] = {"tpmvs": TSCMethod}
+"""Registry of data terms by name."""
+
+
+def register_method(name: str, cls: type[Method]) -> None:
+    """Add (or replace) a method under ``name``."""
+    METHODS[name] = cls
+
+
+def make_method(name: str) -> Method:
+    """Instantiate the method ``name``, importing ``tpmvs.baselines`` if needed.
+
+    Raises:
+        InputError: for a name nothing registers.
+    """
+    if name not in METHODS:
+        try:
+            importlib.import_module("tpmvs.baselines")
+        except ModuleNotFoundError:
+            pass
+    if name not in METHODS:
+        raise InputError("method", f"unknown method {name!r}; known: {sorted(METHODS)}")
+    return METHODS[name]()

@@ -1,0 +1,132 @@
+"""Cameras of one modality as torch tensors in **normalised** coordinates.
+
+With ``x_world = s x + c`` (an isotropic ``scale_mat``), a world-to-camera pose
+``(R, t)`` becomes ``(R, (R c + t) / s)`` on normalised points: projections are
+unchanged, directions and normals too, and distances divide by ``s``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from tpmvs.errors import InputError
+
+
+def split_scale_mat(scale_mat: np.ndarray, name: str = "scale_mat") -> tuple[float, np.ndarray]:
+    """``(4, 4)`` ``scale_mat`` -> ``(s, c)`` with ``x_world = s x + c``.
+
+    Raises:
+        InputError: unless the matrix is an isotropic positive scale plus translation.
+    """
+    S = np.asarray(scale_mat, dtype=np.float64)
+    if S.shape != (4, 4) or not np.all(np.isfinite(S)):
+        raise InputError(name, f"must be a finite (4, 4) matrix, got shape {S.shape}")
+    s = S[0, 0]
+    if not s > 0 or not np.allclose(S[:3, :3], s * np.eye(3), rtol=1e-6, atol=1e-9 * s):
+        raise InputError(name, "must be an isotropic positive scale plus a translation")
+    if not np.allclose(S[3], [0, 0, 0, 1]):
+        raise InputError(name, "last row must be [0, 0, 0, 1]")
+    return float(s), S[:3, 3].copy()
+
+
+@dataclass
+class ViewSet:
+    """All views of a modality, batched, in normalised coordinates.
+
+    Attributes:
+        K: ``(V, 3, 3)`` intrinsics (pixels).
+        K_inv: ``(V, 3, 3)``.
+        R: ``(V, 3, 3)`` world-to-camera rotations (same in normalised coords).
+        t: ``(V, 3)`` normalised translations, ``x_cam ∝ R x + t``.
+        centers: ``(V, 3)`` normalised camera centres ``−Rᵀt``.
+        masks: ``(V, H, W)`` bool object masks.
+        width: image width ``W``; height: image height ``H``.
+        scale: world length of one normalised unit ``s``.
+        offset: ``(3,)`` world position of the normalised origin ``c``.
+    """
+
+    K: torch.Tensor
+    K_inv: torch.Tensor
+    R: torch.Tensor
+    t: torch.Tensor
+    centers: torch.Tensor
+    masks: torch.Tensor
+    width: int
+    height: int
+    scale: float
+    offset: np.ndarray
+
+    @classmethod
+    def from_modality(
+        cls, modality, device: torch.device | str = "cpu", dtype: torch.dtype = torch.float32
+    ) -> ViewSet:
+        """Build from a :class:`tpmvs.data.types.Modality` (cameras, scale_mat, masks)."""
+        s, c = split_scale_mat(modality.scale_mat)
+        K, R, t = modality.K, modality.R, modality.t
+        tn = (np.einsum("vij,j->vi", R, c) + t) / s
+        centers = -np.einsum("vji,vj->vi", R, tn)
+
+        def T(a):
+            return torch.as_tensor(np.asarray(a), device=device, dtype=dtype)
+
+        masks = torch.as_tensor(np.asarray(modality.masks, dtype=bool), device=device)
+        return cls(T(K), T(np.linalg.inv(K)), T(R), T(tn), T(centers), masks,
+                   modality.width, modality.height, s, c)  # fmt: skip
+
+    @property
+    def n_views(self) -> int:
+        return self.K.shape[0]
+
+    def rays(self, view_ids: torch.Tensor, uv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Normalised rays through pixels (SPEC §1: centre of (u, v) at (u, v)).
+
+        Args:
+            view_ids: ``(B,)`` long view indices.
+            uv: ``(B, 2)`` pixel coordinates (column, row).
+
+        Returns:
+            ``origins`` ``(B, 3)`` (camera centres) and unit ``dirs`` ``(B, 3)``.
+        """
+        h = torch.cat([uv.to(self.K), torch.ones_like(uv[:, :1], dtype=self.K.dtype)], dim=1)
+        cam = torch.einsum("bij,bj->bi", self.K_inv[view_ids], h)
+        d = torch.einsum("bji,bj->bi", self.R[view_ids], cam)
+        return self.centers[view_ids], torch.nn.functional.normalize(d, dim=1)
+
+    def project(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Project normalised points into every view.
+
+        Args:
+            x: ``(M, 3)``.
+
+        Returns:
+            ``uv`` ``(M, V, 2)`` pixel coordinates and ``depth`` ``(M, V)``
+            (normalised camera-frame z).
+        """
+        xc = torch.einsum("vij,mj->mvi", self.R, x) + self.t[None]
+        h = torch.einsum("vij,mvj->mvi", self.K, xc)
+        depth = xc[..., 2]
+        uv = h[..., :2] / depth.clamp_min(1e-9)[..., None]
+        return uv, depth
+
+    def pixel_index(self, uv: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Nearest pixel of ``uv`` ``(..., 2)``: ``(flat index (...,), inside image (...,))``.
+
+        The flat index is ``v * W + u`` clamped into the image (only meaningful
+        where ``inside``).
+        """
+        px = torch.round(uv).long()
+        inside = (px[..., 0] >= 0) & (px[..., 0] < self.width)
+        inside &= (px[..., 1] >= 0) & (px[..., 1] < self.height)
+        u = px[..., 0].clamp(0, self.width - 1)
+        v = px[..., 1].clamp(0, self.height - 1)
+        return v * self.width + u, inside
+
+    def lookup(self, maps: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+        """Values of per-view maps ``(V, H, W, ...)`` at flat pixel indices ``(M, V)``."""
+        V = self.n_views
+        m = maps.reshape(V, self.height * self.width, *maps.shape[3:])
+        vid = torch.arange(V, device=flat.device).expand_as(flat)
+        return m[vid, flat]
