@@ -1,0 +1,150 @@
+"""``tpmvs simulate MESH_OR_BUILTIN OUT``: write a simulated scene folder."""
+
+from __future__ import annotations
+
+import argparse
+
+from tpmvs.simulate.config import Sensor, SimConfig, hot_neighbour, hot_point_source
+from tpmvs.simulate.objects import BUILTINS
+
+DEFAULTS = SimConfig()
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="simulate a multi-view thermal polarization capture of a mesh",
+        description=(
+            "Render a turntable capture of a mesh file or a built-in object with a "
+            "simulated FLIR Boson 320 behind a rotating polarizer (0/45/90/135 deg): "
+            "Kirchhoff emission at the object temperature plus the reflection of a "
+            "uniform environment, temporal noise from the NETD. Writes a tpmvs-scene/1 "
+            "folder with cameras, images, masks and ground truth (gt/mesh.ply, normals)."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "mesh",
+        metavar="MESH_OR_BUILTIN",
+        help=f"a mesh file (OBJ/PLY/STL, y-up unless --up z) or a built-in: {', '.join(BUILTINS)}",
+    )
+    p.add_argument(
+        "out", metavar="OUT", help="scene folder to write (an existing scene is replaced)"
+    )
+    g = p.add_argument_group("object and cameras")
+    g.add_argument("--size", type=float, default=0.15, help="object bounding-box diagonal, metres")
+    g.add_argument("--up", choices=("y", "z"), default="y", help="up axis of a mesh file")
+    g.add_argument("--views", type=int, default=DEFAULTS.n_views, help="turntable views")
+    g.add_argument(
+        "--elevation", type=float, default=DEFAULTS.elevation_deg, help="camera elevation, degrees"
+    )
+    g.add_argument(
+        "--distance",
+        type=float,
+        default=None,
+        help="camera distance, metres (default: the object fills ~70%% of the frame)",
+    )
+    g.add_argument(
+        "--resolution",
+        type=int,
+        nargs=2,
+        metavar=("W", "H"),
+        default=None,
+        help="image size; the focal length scales with the width (default 320 256)",
+    )
+    g = p.add_argument_group("thermal physics")
+    g.add_argument(
+        "--t-object", type=float, default=DEFAULTS.t_object_K, help="object temperature, K"
+    )
+    g.add_argument(
+        "--t-env", type=float, default=DEFAULTS.t_env_K, help="environment temperature, K"
+    )
+    g.add_argument(
+        "--eta",
+        type=float,
+        nargs="+",
+        default=[1.5],
+        help="LWIR refractive index, one value or one per part (the tumbler has body, lid)",
+    )
+    g.add_argument(
+        "--hot-point",
+        action="store_true",
+        help="add a small 373 K source above the object, seen in specular reflection",
+    )
+    g.add_argument(
+        "--hot-neighbour",
+        action="store_true",
+        help="add a large 333 K object beside the target, seen in specular reflection",
+    )
+    g = p.add_argument_group("camera and noise")
+    g.add_argument(
+        "--netd", type=float, default=DEFAULTS.netd_K, help="NETD per frame, K (0: none)"
+    )
+    g.add_argument("--average", type=int, default=1, help="frames averaged per polarizer angle")
+    g.add_argument(
+        "--extinction",
+        type=float,
+        default=None,
+        help="polarizer extinction ratio (default: ideal polarizer)",
+    )
+    g.add_argument("--counts", action="store_true", help="write 14-bit counts instead of float32")
+    g.add_argument("--seed", type=int, default=0, help="noise seed (same seed, same scene)")
+    g = p.add_argument_group("visible (needs mitsuba)")
+    g.add_argument("--visible", action="store_true", help="also render visible polarization views")
+    g.add_argument(
+        "--material",
+        default=DEFAULTS.material,
+        choices=("plastic", "glass", "conductor", "ceramic"),
+        help="visible material",
+    )
+    g.add_argument(
+        "--spp", type=int, default=DEFAULTS.visible_spp, help="visible samples per pixel"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def config_from_args(args: argparse.Namespace) -> SimConfig:
+    """The :class:`SimConfig` that the options describe."""
+    sensor = Sensor()
+    if args.resolution is not None:
+        w, h = args.resolution
+        sensor = Sensor(width=w, height=h, pitch_um=sensor.pitch_um * sensor.width / w)
+    hot = []
+    if args.hot_point:
+        hot.append(hot_point_source(args.size))
+    if args.hot_neighbour:
+        hot.append(hot_neighbour(args.size))
+    return SimConfig(
+        n_views=args.views,
+        elevation_deg=args.elevation,
+        distance_m=args.distance,
+        sensor=sensor,
+        t_object_K=args.t_object,
+        t_env_K=args.t_env,
+        eta=args.eta[0] if len(args.eta) == 1 else tuple(args.eta),
+        hot_sources=tuple(hot),
+        extinction_ratio=args.extinction,
+        netd_K=args.netd,
+        n_average=args.average,
+        counts14=args.counts,
+        seed=args.seed,
+        visible=args.visible,
+        material=args.material,
+        visible_spp=args.spp,
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from tpmvs.simulate import load_object, simulate_scene
+
+    config = config_from_args(args)
+    mesh = load_object(args.mesh, size_m=args.size, up=args.up)
+    scene = simulate_scene(mesh, args.out, config, progress=not args.quiet)
+    th = scene.thermal
+    print(
+        f"wrote {args.out}: {th.n_views} thermal views {th.width}x{th.height}, "
+        f"{int(th.masks.sum(axis=(1, 2)).mean())} object pixels per view, "
+        f"{scene.meta['simulation']['seconds']:.1f} s"
+    )
+    return 0
