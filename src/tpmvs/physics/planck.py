@@ -53,7 +53,9 @@ def _band_args(T_K: Any, lam1_m: float, lam2_m: float) -> tuple[Any, Any, Any]:
     if not (0 < lam1_m < lam2_m):
         raise InputError("lam1_m, lam2_m", f"need 0 < lam1_m < lam2_m, got {lam1_m}, {lam2_m}")
     # Planck in x = c2/(λT): B dλ = (2 k⁴ T⁴ / h³ c²) x³/(eˣ − 1) dx, smooth in x.
-    x_hi, x_lo = C2 / (lam1_m * T), C2 / (lam2_m * T)
+    # beyond x = 200 the integrand is below 1e-80: clipping keeps the nodes useful
+    x_hi, x_lo = namespace(T).clip(C2 / (lam1_m * T), None, 200.0), C2 / (lam2_m * T)
+    x_lo = namespace(T).clip(x_lo, None, 200.0)
     return T, x_lo, x_hi
 
 
