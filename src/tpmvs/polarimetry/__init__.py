@@ -1,6 +1,9 @@
 """Polarimetry: images at polarizer angles → Stokes → AoLP/DoLP, demosaicing,
 thermal masks and colour maps. NumPy in → NumPy out, torch in → torch out."""
 
+from tpmvs.polarimetry.colormap import aolp_dolp_to_rgb, aolp_to_rgb, dolp_to_rgb, save_png
+from tpmvs.polarimetry.mask import thermal_mask
+from tpmvs.polarimetry.mosaic import IMX250MZR_LAYOUT, Demosaiced, demosaic, mosaic
 from tpmvs.polarimetry.stokes import (
     aolp,
     distinct_angles_mod_pi,
@@ -11,10 +14,19 @@ from tpmvs.polarimetry.stokes import (
 )
 
 __all__ = [
+    "IMX250MZR_LAYOUT",
+    "Demosaiced",
     "aolp",
+    "aolp_dolp_to_rgb",
+    "aolp_to_rgb",
+    "demosaic",
     "distinct_angles_mod_pi",
     "dolp",
+    "dolp_to_rgb",
+    "mosaic",
     "polarizer_images_from_stokes",
     "polarizer_matrix",
+    "save_png",
     "stokes_from_polarizer_images",
+    "thermal_mask",
 ]

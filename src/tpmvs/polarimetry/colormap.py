@@ -1,0 +1,121 @@
+"""Colour maps of AoLP and DoLP, and an atomic PNG writer.
+
+AoLP is cyclic with period π, so it is shown as hue (0 and π both red); DoLP is
+shown as brightness (value), alone or on top of the AoLP hue.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tpmvs.errors import InputError
+from tpmvs.physics._array import is_torch
+
+
+def _np(x: Any, name: str) -> np.ndarray:
+    a = np.asarray(x.detach().cpu() if is_torch(x) else x, dtype=np.float64)
+    if a.ndim == 0:
+        raise InputError(name, "must be an image, got a scalar")
+    return a
+
+
+def _value(dolp: np.ndarray, vmax: float | None) -> np.ndarray:
+    finite = dolp[np.isfinite(dolp)]
+    if vmax is None:
+        vmax = float(np.percentile(finite, 99)) if finite.size else 1.0
+    if not vmax > 0:
+        vmax = 1.0
+    return np.clip(np.nan_to_num(dolp / vmax, nan=0.0), 0.0, 1.0)
+
+
+def _hsv(h: np.ndarray, s: np.ndarray, v: np.ndarray, mask: Any) -> np.ndarray:
+    from matplotlib.colors import hsv_to_rgb
+
+    rgb = hsv_to_rgb(np.stack(np.broadcast_arrays(h, s, v), axis=-1))
+    if mask is not None:
+        rgb = rgb * np.asarray(mask, dtype=bool)[..., None]
+    return rgb
+
+
+def aolp_to_rgb(aolp: Any, mask: Any = None) -> np.ndarray:
+    """AoLP ``(...)`` in radians → ``(..., 3)`` RGB in [0, 1], hue = AoLP/π.
+
+    0 (along +u) is red, π/4 yellow-green, π/2 (along +v) cyan, 3π/4 blue-violet.
+    NaN and pixels outside ``mask`` are black.
+    """
+    a = _np(aolp, "aolp")
+    h = np.nan_to_num(np.mod(a, math.pi) / math.pi, nan=0.0)
+    v = np.where(np.isfinite(a), 1.0, 0.0)
+    return _hsv(h, np.ones_like(h), v, mask)
+
+
+def dolp_to_rgb(dolp: Any, vmax: float | None = None, mask: Any = None) -> np.ndarray:
+    """DoLP ``(...)`` → ``(..., 3)`` grey RGB, value = DoLP/vmax clipped to [0, 1].
+
+    ``vmax=None`` uses the 99th percentile of the finite DoLP values.
+    """
+    v = _value(_np(dolp, "dolp"), vmax)
+    return _hsv(np.zeros_like(v), np.zeros_like(v), v, mask)
+
+
+def aolp_dolp_to_rgb(
+    aolp: Any, dolp: Any, vmax: float | None = None, mask: Any = None
+) -> np.ndarray:
+    """Both at once: hue = AoLP/π, value = DoLP/vmax (``(..., 3)`` in [0, 1])."""
+    a, d = _np(aolp, "aolp"), _np(dolp, "dolp")
+    if a.shape != d.shape:
+        raise InputError("dolp", f"shape {d.shape} differs from aolp's {a.shape}")
+    h = np.nan_to_num(np.mod(a, math.pi) / math.pi, nan=0.0)
+    return _hsv(h, np.ones_like(h), _value(d, vmax), mask)
+
+
+def to_uint(image: Any, bits: int = 8) -> np.ndarray:
+    """Float image in [0, 1] → uint8/uint16 (rounded, clipped); ints pass through."""
+    a = np.asarray(image)
+    if a.dtype in (np.uint8, np.uint16):
+        return a
+    top = (1 << bits) - 1
+    a = np.clip(np.nan_to_num(a.astype(np.float64), nan=0.0), 0.0, 1.0)
+    return np.round(a * top).astype(np.uint8 if bits == 8 else np.uint16)
+
+
+def save_png(path: str | os.PathLike, image: Any, bits: int = 8) -> Path:
+    """Write an ``(H, W)`` grey or ``(H, W, 3)`` RGB image as PNG, atomically.
+
+    Args:
+        path: destination; parent folders are created.
+        image: floats in [0, 1] (scaled to ``bits``) or uint8/uint16 as is.
+        bits: 8 or 16, for float input.
+
+    Returns:
+        The written path.
+    """
+    import cv2
+
+    if bits not in (8, 16):
+        raise InputError("bits", f"must be 8 or 16, got {bits}")
+    a = to_uint(image, bits)
+    if not (a.ndim == 2 or (a.ndim == 3 and a.shape[-1] in (3, 4))):
+        raise InputError("image", f"must be (H, W) or (H, W, 3|4), got shape {a.shape}")
+    if a.ndim == 3:
+        a = cv2.cvtColor(a, cv2.COLOR_RGB2BGR if a.shape[-1] == 3 else cv2.COLOR_RGBA2BGRA)
+    ok, buf = cv2.imencode(".png", a)
+    if not ok:
+        raise InputError("image", "PNG encoding failed")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(buf.tobytes())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path

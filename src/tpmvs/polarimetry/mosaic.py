@@ -1,0 +1,100 @@
+"""Demosaicing of division-of-focal-plane polarization sensors (2×2 super-pixels).
+
+A polarization sensor puts a micro-polarizer on every pixel, repeating a 2×2
+pattern of four angles. ``layout[r][c]`` is the polarizer angle in degrees of
+the pixel at (row r, column c) of each super-pixel; the default is the Sony
+IMX250MZR pattern ``[[90, 45], [135, 0]]`` (row 0: 90° then 45°).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from tpmvs.errors import InputError
+
+IMX250MZR_LAYOUT: tuple[tuple[int, int], tuple[int, int]] = ((90, 45), (135, 0))
+
+
+class Demosaiced(NamedTuple):
+    """Images of one polarizer angle each, channels-last, angles ascending."""
+
+    images: np.ndarray  # (H/2, W/2, 4) or (H, W, 4) for "bilinear"
+    angles_rad: np.ndarray  # (4,)
+
+
+def _check_layout(layout: Sequence[Sequence[float]]) -> np.ndarray:
+    lay = np.asarray(layout, dtype=np.float64)
+    if lay.shape != (2, 2) or not np.all(np.isfinite(lay)):
+        raise InputError("layout", f"must be 2×2 polarizer angles in degrees, got {layout!r}")
+    if len(np.unique(np.round(lay % 180.0, 6))) != 4:
+        raise InputError("layout", f"needs 4 different angles mod 180°, got {layout!r}")
+    return lay
+
+
+def _bilinear(plane: np.ndarray, r: int, c: int) -> np.ndarray:
+    """Full-resolution plane from the samples at rows r::2, columns c::2."""
+    from scipy import ndimage
+
+    sparse = np.zeros_like(plane)
+    weight = np.zeros_like(plane)
+    sparse[r::2, c::2] = plane[r::2, c::2]
+    weight[r::2, c::2] = 1.0
+    k = np.array([[0.25, 0.5, 0.25], [0.5, 1.0, 0.5], [0.25, 0.5, 0.25]])
+    num = ndimage.convolve(sparse, k, mode="mirror")
+    den = ndimage.convolve(weight, k, mode="mirror")
+    return num / den
+
+
+def demosaic(
+    raw: Any,
+    layout: Sequence[Sequence[float]] = IMX250MZR_LAYOUT,
+    method: str = "superpixel",
+) -> Demosaiced:
+    """Split a raw polarization mosaic into one image per polarizer angle.
+
+    Args:
+        raw: ``(H, W)`` raw frame (any real dtype; H and W even).
+        layout: 2×2 polarizer angles in degrees, ``layout[row][col]``.
+        method: ``"superpixel"`` (each 2×2 block → one pixel; no interpolation,
+            images ``(H/2, W/2, 4)``, pixel centres at block centres) or
+            ``"bilinear"`` (full resolution ``(H, W, 4)``, native samples kept).
+
+    Returns:
+        :class:`Demosaiced` ``(images float64, angles_rad)``, channels sorted by
+        angle mod π ascending (0°, 45°, 90°, 135° for the default layout).
+    """
+    x = np.asarray(raw.detach().cpu() if hasattr(raw, "detach") else raw)
+    if x.ndim != 2:
+        raise InputError("raw", f"must be a 2-D (H, W) mosaic, got shape {x.shape}")
+    if x.shape[0] % 2 or x.shape[1] % 2 or min(x.shape) < 2:
+        raise InputError("raw", f"height and width must be even and ≥ 2, got {x.shape}")
+    x = x.astype(np.float64)
+    if not np.all(np.isfinite(x)):
+        raise InputError("raw", f"has {int((~np.isfinite(x)).sum())} non-finite pixel(s)")
+    lay = _check_layout(layout)
+    cells = sorted((lay[r, c] % 180.0, r, c) for r in range(2) for c in range(2))
+    if method == "superpixel":
+        planes = [x[r::2, c::2] for _, r, c in cells]
+    elif method == "bilinear":
+        planes = [_bilinear(x, r, c) for _, r, c in cells]
+    else:
+        raise InputError("method", f"must be 'superpixel' or 'bilinear', got {method!r}")
+    angles = np.deg2rad([a for a, _, _ in cells])
+    return Demosaiced(np.stack(planes, axis=-1), angles)
+
+
+def mosaic(images: Any, layout: Sequence[Sequence[float]] = IMX250MZR_LAYOUT) -> np.ndarray:
+    """Inverse of superpixel :func:`demosaic`: ``(h, w, 4)`` (angles ascending) →
+    ``(2h, 2w)`` raw mosaic with the given layout. Used to build test frames."""
+    im = np.asarray(images, dtype=np.float64)
+    if im.ndim != 3 or im.shape[-1] != 4:
+        raise InputError("images", f"must be (h, w, 4), got shape {im.shape}")
+    lay = _check_layout(layout)
+    cells = sorted((lay[r, c] % 180.0, r, c) for r in range(2) for c in range(2))
+    raw = np.empty((2 * im.shape[0], 2 * im.shape[1]))
+    for k, (_, r, c) in enumerate(cells):
+        raw[r::2, c::2] = im[..., k]
+    return raw
