@@ -106,22 +106,22 @@ def _vase() -> trimesh.Trimesh:
         body = 0.16 + 0.2 * np.exp(-(((z - 0.32) / 0.2) ** 2))  # belly
         waist = -0.09 * np.exp(-(((z - 0.68) / 0.1) ** 2))  # concave waist
         lip = 0.1 * np.exp(-(((z - 0.97) / 0.08) ** 2))  # flared lip
-        grooves = -0.018 * sum(np.exp(-(((z - zg) / 0.012) ** 2)) for zg in (0.12, 0.52, 0.82))
+        grooves = -0.015 * sum(np.exp(-(((z - zg) / 0.02) ** 2)) for zg in (0.13, 0.52, 0.83))
         return body + waist + lip + grooves
 
     def relief(th, z):  # vertical flutes on the belly
         return 1.0 + 0.035 * np.sin(12 * th) * np.exp(-(((z - 0.32) / 0.13) ** 2))
 
-    return revolve(_rounded_profile(radius, 1.0, 0.03, top_dip=0.08), 256, relief)
+    return revolve(_rounded_profile(radius, 1.0, 0.03, n=480, top_dip=0.08), 256, relief)
 
 
 def _bottle() -> trimesh.Trimesh:
     def radius(z):
         shoulder = 0.5 * (1 + np.tanh((z - 0.7) / 0.05))  # 0 on the body, 1 on the neck
         r = 0.24 * (1 - shoulder) + 0.055 * shoulder
-        return r + 0.02 * np.exp(-(((z - 1.12) / 0.015) ** 2))  # bead under the lip
+        return r + 0.015 * np.exp(-(((z - 1.12) / 0.025) ** 2))  # bead under the lip
 
-    return revolve(_rounded_profile(radius, 1.2, 0.025), 192)
+    return revolve(_rounded_profile(radius, 1.2, 0.025, n=400), 192)
 
 
 def _tumbler() -> trimesh.Trimesh:
@@ -196,7 +196,14 @@ def load_object(
     elif isinstance(mesh_or_builtin, str) and mesh_or_builtin in BUILTINS:
         mesh = builtin_mesh(mesh_or_builtin)
     else:
-        mesh = _read_mesh(Path(mesh_or_builtin))
+        path = Path(mesh_or_builtin)
+        if not path.suffix and not path.exists():
+            raise InputError(
+                "mesh_or_builtin",
+                f"{str(mesh_or_builtin)!r} is neither a built-in ({', '.join(BUILTINS)}) "
+                "nor a mesh file",
+            )
+        mesh = _read_mesh(path)
         if up == "y":  # y-up to z-up: (x, y, z) -> (x, -z, y), a proper rotation
             mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     parts = part_ids(mesh)

@@ -1,0 +1,99 @@
+"""Built-in objects and mesh loading: watertight, z-up, on the table, the right size."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from tpmvs.errors import InputError, SceneError
+from tpmvs.simulate import BUILTINS, builtin_mesh, load_object, part_ids
+from tpmvs.simulate.objects import revolve
+
+SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "meshes"
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_builtins_are_closed_outward_and_smooth(name):
+    mesh = builtin_mesh(name)
+    assert mesh.is_watertight and mesh.is_winding_consistent
+    assert mesh.volume > 0  # outward normals
+    # smooth: adjacent faces meet at small angles (no sharp rims for interpolated normals)
+    assert np.percentile(np.degrees(mesh.face_adjacency_angles), 99) < 20
+
+
+@pytest.mark.parametrize("name", BUILTINS)
+def test_load_object_stands_on_the_table_with_the_requested_diagonal(name):
+    mesh = load_object(name, size_m=0.2)
+    lo, hi = mesh.bounds
+    assert np.linalg.norm(hi - lo) == pytest.approx(0.2)
+    assert lo[2] == pytest.approx(0.0, abs=1e-12)
+    np.testing.assert_allclose((lo + hi)[:2], 0, atol=1e-12)
+
+
+def test_vase_has_concave_details_and_tumbler_has_two_parts():
+    vase = builtin_mesh("vase")
+    assert vase.convex_hull.volume > 1.15 * vase.volume
+    tumbler = builtin_mesh("tumbler")
+    parts = part_ids(tumbler)
+    assert set(np.unique(parts)) == {0, 1}
+    lid_z = tumbler.triangles_center[parts == 1, 2]
+    assert lid_z.min() > tumbler.triangles_center[parts == 0, 2].max() - 0.05
+    assert (part_ids(load_object("tumbler")) == parts).all()  # survives scaling
+
+
+def test_bottle_neck_is_thin():
+    b = builtin_mesh("bottle")
+    z, r = b.vertices[:, 2], np.linalg.norm(b.vertices[:, :2], axis=1)
+    assert r[(z > 0.85) & (z < 1.05)].max() < 0.3 * r[z < 0.5].max()
+
+
+def test_revolve_of_a_semicircle_is_a_sphere():
+    s = np.linspace(0, np.pi, 200)
+    profile = np.stack([np.sin(s), -np.cos(s)], 1)
+    profile[[0, -1], 0] = 0.0
+    mesh = revolve(profile, n_theta=200)
+    assert mesh.is_watertight
+    assert mesh.volume == pytest.approx(4 / 3 * np.pi, rel=1e-3)
+    with pytest.raises(InputError, match="profile"):
+        revolve(np.array([[0.1, 0.0], [1.0, 0.5], [0.0, 1.0]]))
+
+
+def test_y_up_file_is_turned_z_up(tmp_path):
+    box = trimesh.creation.box(extents=(0.1, 1.0, 0.2))  # tallest along y
+    path = tmp_path / "tall.obj"
+    box.export(path)
+    lo, hi = load_object(path, size_m=1.0).bounds
+    ext = hi - lo
+    assert ext[2] == pytest.approx(ext.max()) and ext[1] == pytest.approx(0.2 / 1.0 * ext[2])
+    lo, hi = load_object(path, size_m=1.0, up="z").bounds
+    assert (hi - lo)[1] == pytest.approx((hi - lo).max())
+
+
+def test_bad_mesh_inputs_name_the_file(tmp_path):
+    with pytest.raises(SceneError, match=r"missing\.obj"):
+        load_object(tmp_path / "missing.obj")
+    empty = tmp_path / "empty.obj"
+    empty.write_text("# nothing\n")
+    with pytest.raises(SceneError, match=r"empty\.obj"):
+        load_object(empty)
+    notes = tmp_path / "notes.txt"
+    notes.write_text("hello")
+    with pytest.raises(SceneError, match="not a mesh file"):
+        load_object(notes)
+    with pytest.raises(InputError, match="teapot"):
+        load_object("teapot")
+    with pytest.raises(InputError, match="size_m"):
+        load_object("sphere", size_m=0.0)
+
+
+@pytest.mark.skipif(not (SHARED / "fuze_bottle.obj").is_file(), reason="../shared/data absent")
+def test_shared_real_meshes_load():
+    # fuze_bottle.obj is stored z-up (unlike the other shared OBJ files)
+    mesh = load_object(SHARED / "fuze_bottle.obj", size_m=0.15, up="z")
+    ext = mesh.bounds[1] - mesh.bounds[0]
+    assert ext[2] == ext.max()  # a bottle stands tall
+    bunny = load_object(SHARED / "bunny.obj", size_m=0.15)
+    assert bunny.is_watertight and np.linalg.norm(np.ptp(bunny.bounds, 0)) == pytest.approx(0.15)
