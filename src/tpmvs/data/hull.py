@@ -32,8 +32,8 @@ def visual_hull_scale_mat(
     holds the visual hull of ``masks``.
 
     Voxels of a ``resolution``³ grid, in the ball in front of every camera around
-    :func:`optical_axes_center`, are kept where every view that sees them has them
-    inside its mask.
+    :func:`optical_axes_center`, are kept where at least half of the views see
+    them and every view that sees them has them inside its mask.
 
     Args:
         cameras: N calibrated views.
@@ -53,14 +53,17 @@ def visual_hull_scale_mat(
     x = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     x = x[np.linalg.norm(x, axis=1) <= r0] + c0
     keep = np.ones(len(x), bool)
+    n_seen = np.zeros(len(x), np.int64)
     for c, m in zip(cameras, masks):
         uv, depth = project(x, c.K, c.R, c.t)
         u, v = np.rint(uv[:, 0]).astype(np.int64), np.rint(uv[:, 1]).astype(np.int64)
         seen = (depth > 0) & (u >= 0) & (u < m.shape[1]) & (v >= 0) & (v < m.shape[0])
         inside = np.zeros(len(x), bool)
         inside[seen] = m[v[seen], u[seen]]
-        keep &= inside | ~seen
-        keep &= depth > 0
+        keep &= (inside | ~seen) & (depth > 0)
+        n_seen += seen
+    # a voxel few views see is unconstrained, not part of the object
+    keep &= n_seen >= max(1, (len(cameras) + 1) // 2)
     if not keep.any():
         raise InputError("masks", "carve away every voxel: masks and cameras disagree")
     S = bounding_sphere_scale_mat(x[keep], margin=margin)
