@@ -1,0 +1,95 @@
+"""Atomic writers for evaluation outputs: ``metrics.json`` and PNG maps."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def _tmp_beside(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    return Path(tmp)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not np.isfinite(x) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def write_json(path: str | Path, data: dict[str, Any]) -> Path:
+    """Write ``data`` as indented JSON through a temporary file and ``os.replace``
+    (NaN and inf become ``null``)."""
+    path = Path(path)
+    tmp = _tmp_beside(path)
+    try:
+        tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def save_figure(fig: Any, path: str | Path, dpi: int = 100) -> Path:
+    """Save a matplotlib figure atomically and close it."""
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
+    tmp = _tmp_beside(path)
+    try:
+        fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    finally:
+        plt.close(fig)
+    return path
+
+
+def save_error_map(
+    path: str | Path, error_deg: np.ndarray, vmax: float = 45.0, title: str | None = None
+) -> Path:
+    """Write an ``(H, W)`` angular error map (degrees, NaN = not compared) as a PNG
+    with a colour bar in degrees; pixels off the object are white."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    h, w = error_deg.shape
+    fig, ax = plt.subplots(figsize=(max(3.0, 4.0 * w / h) + 1.0, 4.0))
+    cmap = matplotlib.colormaps["jet"].with_extremes(bad="white")
+    im = ax.imshow(np.ma.masked_invalid(error_deg), cmap=cmap, vmin=0.0, vmax=vmax)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=10)
+    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="angular error (deg)")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def normals_to_rgb(normals_world: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` world normals to an 8-bit RGB picture in camera ``R``'s frame,
+    the usual ``(n + 1) / 2`` map with y and z flipped (up and towards the viewer
+    bright); NaN pixels are white."""
+    n = np.asarray(normals_world, np.float64) @ np.asarray(R).T * np.array([1.0, -1.0, -1.0])
+    rgb = np.clip((n + 1.0) * 127.5, 0, 255)
+    rgb[~np.isfinite(n).all(-1)] = 255
+    return rgb.astype(np.uint8)

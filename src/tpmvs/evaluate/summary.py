@@ -1,0 +1,173 @@
+"""A one-page report of a reconstruction: what went in, what came out, how good.
+
+``write_report(scene, run_dir, metrics)`` writes ``report.png`` (a figure with, for
+a few views, the thermal image, the input AoLP, the DoLP, the recovered normal
+map, the ground-truth normal map and the angular error map, plus a shaded render
+of the mesh) and ``report.html`` (that figure, the metrics table and links).
+"""
+
+from __future__ import annotations
+
+import html
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tpmvs.data.types import Scene
+from tpmvs.evaluate.normals import render_normal_map
+from tpmvs.evaluate.report import normals_to_rgb, save_figure
+
+
+def pick_views(n_views: int, k: int = 3) -> list[int]:
+    """``k`` views spread evenly over the turntable (all of them if fewer)."""
+    if n_views <= k:
+        return list(range(n_views))
+    return [int(round(i * n_views / k)) % n_views for i in range(k)]
+
+
+def shade(normals_world: np.ndarray, light_cam: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """Grey Lambert shading of ``(H, W, 3)`` world normals, light given in the
+    camera frame; white off the surface."""
+    n_cam = np.asarray(normals_world, np.float64) @ np.asarray(R).T
+    light = np.asarray(light_cam, np.float64)
+    light = light / np.linalg.norm(light)
+    v = 0.15 + 0.85 * np.clip(n_cam @ light, 0.0, 1.0)
+    v = np.where(np.isfinite(v), v, 1.0)
+    return np.repeat(v[..., None], 3, axis=-1)
+
+
+def _load_pred_normals(run_dir: Path, i: int) -> np.ndarray | None:
+    p = run_dir / "normals" / f"{i:03d}.npy"
+    return np.load(p) if p.exists() else None
+
+
+def _metric_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
+    def fmt(key: str, scale: float = 1.0, unit: str = "", digits: int = 4) -> str:
+        v = metrics.get(key)
+        return "—" if v is None else f"{float(v) * scale:.{digits}g}{unit}"
+
+    units = metrics.get("units", "m")
+    return [
+        ("Chamfer distance", fmt("chamfer", unit=f" {units}")),
+        ("Chamfer / bbox diagonal", fmt("chamfer_rel", 100.0, " %", 3)),
+        ("mean normal error", fmt("normal_mae_deg", unit="°", digits=3)),
+        ("median normal error", fmt("normal_median_deg", unit="°", digits=3)),
+        ("F-score", fmt("fscore", digits=3)),
+        ("normal-map coverage", fmt("coverage", 100.0, " %", 3)),
+        ("alignment", str(metrics.get("alignment", {}).get("kind", "—"))),
+    ]
+
+
+def report_figure(scene: Scene, run_dir: Path, metrics: dict[str, Any], views: list[int]):
+    """The matplotlib figure of :func:`write_report` (rows = views)."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    from tpmvs import polarimetry
+    from tpmvs.evaluate.distances import load_mesh
+    from tpmvs.evaluate.normals import angular_error_deg
+
+    th = scene.thermal
+    mesh_path = Path(metrics.get("mesh", run_dir / "mesh.ply"))
+    mesh = load_mesh(mesh_path) if mesh_path.exists() else None
+    cols = ["thermal s0", "input AoLP", "DoLP", "recovered normals", "GT normals", "error (deg)"]
+    cols += ["mesh render"]
+    fig, axes = plt.subplots(len(views), len(cols), figsize=(2.3 * len(cols), 2.0 * len(views)))
+    axes = np.atleast_2d(axes)
+    for r, i in enumerate(views):
+        cam, mask = th.cameras[i], np.asarray(th.masks[i], bool)
+        s = th.stokes[i] if th.stokes is not None else None
+        gt = scene.gt.thermal_normals[i] if scene.gt.thermal_normals is not None else None
+        pred = _load_pred_normals(run_dir, i)
+        panels: list[Any] = [
+            s[..., 0] if s is not None else None,
+            polarimetry.aolp_to_rgb(th.aolp[i], mask) if th.aolp is not None else None,
+            polarimetry.dolp_to_rgb(polarimetry.dolp(s), mask=mask) if s is not None else None,
+            normals_to_rgb(pred, cam.R) if pred is not None else None,
+            normals_to_rgb(gt, cam.R) if gt is not None else None,
+            None,
+            None,
+        ]
+        if pred is not None and gt is not None:
+            err = angular_error_deg(pred, gt)
+            err[~(np.isfinite(pred).all(-1) & np.isfinite(gt).all(-1))] = np.nan
+            panels[5] = err
+        if mesh is not None:
+            n_mesh, _ = render_normal_map(mesh, cam)
+            panels[6] = shade(n_mesh, (-0.4, -0.6, -1.0), cam.R)
+        for c, img in enumerate(panels):
+            ax = axes[r, c]
+            ax.set_axis_off()
+            if img is None:
+                continue
+            if c == 0:
+                ax.imshow(img, cmap="inferno")
+            elif c == 5:
+                cmap = matplotlib.colormaps["jet"].with_extremes(bad="white")
+                im = ax.imshow(np.ma.masked_invalid(img), cmap=cmap, vmin=0, vmax=30)
+                fig.colorbar(im, ax=ax, fraction=0.046, pad=0.02)
+            else:
+                ax.imshow(img)
+            if r == 0:
+                ax.set_title(cols[c], fontsize=9)
+        axes[r, 0].text(-0.08, 0.5, f"view {i:03d}", transform=axes[r, 0].transAxes,
+                        rotation=90, va="center", ha="right", fontsize=9)  # fmt: skip
+    text = "   ".join(f"{k}: {v}" for k, v in _metric_rows(metrics)[:4])
+    fig.suptitle(text, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def write_report(
+    scene: Scene, run_dir: str | Path, metrics: dict[str, Any], out_dir: str | Path | None = None,
+    extra: dict[str, Any] | None = None,
+) -> Path:  # fmt: skip
+    """Write ``report.png`` and ``report.html`` into ``out_dir`` (default ``run_dir``).
+
+    Args:
+        scene: the scene that was reconstructed (with ground truth).
+        run_dir: the reconstruction folder (``mesh.ply``, ``normals/``).
+        metrics: what :func:`tpmvs.evaluate.evaluate_run` returned.
+        out_dir: where the report goes.
+        extra: more rows for the HTML table (e.g. timings).
+
+    Returns:
+        The path of ``report.html``.
+    """
+    run_dir = Path(run_dir)
+    out_dir = Path(out_dir) if out_dir is not None else run_dir
+    out_dir.mkdir(parents=True, exist_ok=True)
+    views = pick_views(scene.thermal.n_views)
+    save_figure(report_figure(scene, run_dir, metrics, views), out_dir / "report.png", dpi=90)
+    rows = _metric_rows(metrics) + [(k, str(v)) for k, v in (extra or {}).items()]
+    table = "\n".join(
+        f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>" for k, v in rows
+    )
+    rel = os.path.relpath(run_dir, out_dir)
+    page = f"""<!doctype html>
+<html><head><meta charset="utf-8"><title>tpmvs report</title>
+<style>body{{font-family:sans-serif;max-width:1400px;margin:2em auto}}
+th{{text-align:left;padding-right:2em}} img{{max-width:100%}}</style></head>
+<body><h1>tpmvs reconstruction report</h1>
+<p>Scene: <code>{html.escape(str(scene.root))}</code> — {scene.thermal.n_views} thermal views,
+{scene.thermal.width}×{scene.thermal.height} px.</p>
+<table>{table}</table>
+<p><img src="report.png" alt="inputs, recovered normals, errors, mesh render"></p>
+<p>Files: <a href="{rel}/mesh.ply">mesh.ply</a> (world units),
+<a href="{rel}/metrics.json">metrics.json</a>, <a href="{rel}/config.json">config.json</a>,
+<a href="{rel}/normals/compare.png">normals/compare.png</a>, error maps in
+<code>{html.escape(rel)}/eval/</code>.</p>
+<details><summary>metrics.json</summary><pre>{html.escape(json.dumps(metrics, indent=1,
+default=str)[:20000])}</pre></details>
+</body></html>
+"""
+    path = out_dir / "report.html"
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(page)
+    os.replace(tmp, path)
+    return path
