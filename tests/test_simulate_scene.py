@@ -108,8 +108,8 @@ def test_bad_config_names_the_field():
 def test_visible_hook_calls_the_renderer(monkeypatch, tmp_path):
     calls = {}
 
-    def visible_cameras(cams, R, t):
-        calls["baseline"] = t
+    def visible_cameras(cams, R, t, width, height, f_px):
+        calls["baseline"], calls["size"] = t, (width, height)
         return list(cams)
 
     def render_visible(mesh, cams, material, **kw):
@@ -122,11 +122,16 @@ def test_visible_hook_calls_the_renderer(monkeypatch, tmp_path):
 
     fake = types.ModuleType("tpmvs.simulate.visible")
     fake.visible_cameras, fake.render_visible = visible_cameras, render_visible
+    fake.VISIBLE_F_PX, fake.VISIBLE_WIDTH = 1000.0, 612
     monkeypatch.setitem(sys.modules, "tpmvs.simulate.visible", fake)
-    cfg = dataclasses.replace(CFG, visible=True, material="glass", n_views=1)
+    cfg = dataclasses.replace(CFG, visible=True, material="glass", n_views=1, visible_size=(40, 32))
     scene = simulate_scene(load_object("sphere"), tmp_path / "v", cfg, progress=False)
     assert calls["material"] == "glass" and calls["baseline"][0] == -0.05
-    assert scene.visible is not None and load_scene(tmp_path / "v").visible is not None
+    assert calls["size"] == (40, 32)
+    back = load_scene(tmp_path / "v")
+    assert scene.visible is not None and back.visible is not None
+    n = back.gt.visible_normals
+    assert n.shape == (1, 32, 40, 3) and np.isfinite(n).any() and np.isnan(n).any()
 
 
 def test_cli_simulate_writes_a_valid_scene(tmp_path, capsys):

@@ -108,6 +108,8 @@ class SimConfig:
     """Visible material: plastic, glass, conductor or ceramic."""
     visible_spp: int = 64
     """Visible samples per pixel."""
+    visible_size: tuple[int, int] = (612, 512)
+    """Visible image (width, height); the focal length scales with the width."""
     stereo_baseline_m: float = 0.05
     """Visible camera offset along the thermal camera's +x axis, metres."""
 

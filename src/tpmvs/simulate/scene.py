@@ -14,7 +14,13 @@ from tqdm import tqdm
 from tpmvs import physics
 from tpmvs.data.types import GroundTruth, Modality, Scene
 from tpmvs.errors import InputError
-from tpmvs.geometry import Camera, bounding_sphere_scale_mat, turntable_cameras
+from tpmvs.geometry import (
+    Camera,
+    bounding_sphere_scale_mat,
+    pixel_grid,
+    pixel_rays,
+    turntable_cameras,
+)
 from tpmvs.simulate.config import SimConfig
 from tpmvs.simulate.raycast import MeshCaster
 from tpmvs.simulate.thermal import noise_sigma, render_thermal_view
@@ -104,6 +110,16 @@ def render_thermal(
     }
 
 
+def world_normals(mesh: trimesh.Trimesh, cameras: list[Camera]) -> np.ndarray:
+    """``(N, H, W, 3)`` float32 smooth world normals seen by each camera, NaN off the mesh."""
+    caster = MeshCaster(mesh)
+    out = []
+    for cam in cameras:
+        o, d = pixel_rays(pixel_grid(cam.width, cam.height).reshape(-1, 2), cam.K, cam.R, cam.t)
+        out.append(caster.cast(o, d).normals.reshape(cam.height, cam.width, 3))
+    return np.stack(out).astype(np.float32)
+
+
 def _visible_modality(mesh, cams, scale_mat, config, progress) -> Modality:
     try:
         from tpmvs.simulate import visible
@@ -112,7 +128,9 @@ def _visible_modality(mesh, cams, scale_mat, config, progress) -> Modality:
             "visible", f"the visible renderer (tpmvs.simulate.visible) is not available: {e}"
         ) from e
     R_s, t_s = np.eye(3), np.array([-config.stereo_baseline_m, 0.0, 0.0])
-    vcams = visible.visible_cameras(cams, R_s, t_s)
+    w, h = config.visible_size
+    f_px = visible.VISIBLE_F_PX * w / visible.VISIBLE_WIDTH
+    vcams = visible.visible_cameras(cams, R_s, t_s, width=w, height=h, f_px=f_px)
     out = visible.render_visible(
         mesh,
         vcams,
@@ -187,7 +205,10 @@ def simulate_scene(
         meta=meta,
         thermal=thermal,
         visible=visible,
-        gt=GroundTruth(thermal_normals=th["normals"]),
+        gt=GroundTruth(
+            thermal_normals=th["normals"],
+            visible_normals=None if visible is None else world_normals(mesh, visible.cameras),
+        ),
     )
     if out is not None:
         from tpmvs.data import write_scene
