@@ -169,3 +169,20 @@ def test_mvas_folder_without_cameras_is_named(tmp_path):
     write_maps(root, ["view_1.png"])
     problems = validate_scene(root)
     assert [p.path for p in problems] == [root] and "Calib_Results.mat" in problems[0].fault
+
+
+def test_mvas_folder_converts_to_a_scene_folder(tmp_path):
+    root = tmp_path / "bearPNG"
+    write_maps(root, [f"view_{i}.png" for i in range(1, 7)])
+    calib = {}
+    for i, c in enumerate(CAMS, start=1):
+        calib[f"Rc_{i}"], calib[f"Tc_{i}"] = c.R, c.t[:, None]
+    savemat(root / "Calib_Results.mat", calib)
+    (root / "params.json").write_text(json.dumps({"K": K.tolist()}))
+    src = load_scene(root)
+    out = write_scene(tmp_path / "converted", src)
+    back = load_scene(out).visible
+    assert [p.severity for p in validate_scene(out)] == ["warning"]  # no thermal modality
+    assert np.array_equal(back.aolp, src.visible.aolp)
+    assert np.array_equal(back.masks, src.visible.masks)
+    assert np.array_equal(back.scale_mat, src.visible.scale_mat)

@@ -133,11 +133,27 @@ def unknown_kind(r):
     return "scene.json", "'hdr'"
 
 
+def non_unit_normals(r):
+    (r / "gt/thermal_normals").mkdir(parents=True)
+    for i in range(3):
+        n = np.full((12, 16, 3), np.nan, np.float32)
+        n[3:9, 4:12] = (0.0, 0.0, 2.0 if i == 1 else 1.0)
+        np.save(r / f"gt/thermal_normals/{i:03d}.npy", n)
+    return "gt/thermal_normals/001.npy", "not 1"
+
+
+def broken_gt_mesh(r):
+    (r / "gt").mkdir()
+    (r / "gt/mesh.ply").write_text("ply\nformat nonsense\n")
+    return "gt/mesh.ply", "mesh"
+
+
 CORRUPTIONS = [
     missing_image, wrong_size_image, nan_pixel, empty_mask, broken_npz, singular_world_mat,
     nan_world_mat, missing_scale_mat, different_scale_mat, singular_scale_mat,
     two_angles_mod_pi, too_few_views_in_json, too_many_views_in_json, width_mismatch,
-    missing_scene_json, wrong_format, missing_mask, unknown_kind,
+    missing_scene_json, wrong_format, missing_mask, unknown_kind, non_unit_normals,
+    broken_gt_mesh,
 ]  # fmt: skip
 
 
