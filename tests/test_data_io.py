@@ -27,8 +27,9 @@ def make_modality(name: str = "thermal", kind: str = "polarizer_angles", seed: i
     masks[:, 3:9, 4:12] = True
     scale_mat = bounding_sphere_scale_mat(np.array([[-0.5, -0.5, -0.5], [0.5, 0.5, 0.5]]))
     m = Modality(name, cams, scale_mat, masks, kind=kind, meta=dict(meta))
-    if kind == "polarizer_angles":
-        m.images = rng.uniform(1.0, 50.0, (N, H, W, 4)).astype(np.float32)
+    if kind == "polarizer_angles":  # I(α) = ½ (s0 + s1 cos 2α + s2 sin 2α), DoLP ≤ 0.5
+        s0, rho, phi = (rng.uniform(a, b, (N, H, W, 1)) for a, b in ((10, 50), (0, 0.5), (0, 7)))
+        m.images = (0.5 * s0 * (1 + rho * np.cos(2 * ANGLES - 2 * phi))).astype(np.float32)
         m.angles_rad = ANGLES
     elif kind == "stokes":
         s0 = rng.uniform(1.0, 2.0, (N, H, W))

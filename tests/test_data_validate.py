@@ -133,6 +133,12 @@ def unknown_kind(r):
     return "scene.json", "'hdr'"
 
 
+def extra_view_files(r):
+    _edit_json(r, views=2)
+    _edit_cameras(r, world_mat_2=None, scale_mat_2=None)
+    return "thermal/images/002_000.tiff", "beyond the views = 2"
+
+
 def non_unit_normals(r):
     (r / "gt/thermal_normals").mkdir(parents=True)
     for i in range(3):
@@ -153,7 +159,7 @@ CORRUPTIONS = [
     nan_world_mat, missing_scale_mat, different_scale_mat, singular_scale_mat,
     two_angles_mod_pi, too_few_views_in_json, too_many_views_in_json, width_mismatch,
     missing_scene_json, wrong_format, missing_mask, unknown_kind, non_unit_normals,
-    broken_gt_mesh,
+    broken_gt_mesh, extra_view_files,
 ]  # fmt: skip
 
 
@@ -204,6 +210,15 @@ def test_warnings_do_not_fail(scene_dir, capsys):
     assert "masks/001.png: warning:" in capsys.readouterr().out
     assert main(["validate", "--quiet", str(scene_dir)]) == 0
     assert "masks/001.png" not in capsys.readouterr().out
+
+
+def test_unphysical_stokes_warns(tmp_path):
+    sc = make_scene(kind="stokes")
+    sc.thermal.stokes[..., 1] = 3.0 * sc.thermal.stokes[..., 0]  # DoLP = 3
+    root = write_scene(tmp_path / "s", sc)
+    problems = validate_scene(root)
+    assert [(p.severity, p.path) for p in problems] == [("warning", root / "thermal")]
+    assert "DoLP > 1" in problems[0].fault
 
 
 @pytest.mark.parametrize("where", ["nowhere", "file.txt"])

@@ -121,6 +121,7 @@ def read_modality(root: Path, name: str, entry: Any, rep: Reporter) -> Modality 
         rep.error(d, "is missing (scene.json lists this modality)")
         return None
     cams, scale_mat = F.read_cameras(d / "cameras.npz", n, w, h, rep)
+    _check_extra_views(d, n, rep)
     reader = {"polarizer_angles": _read_angles_kind, "stokes": _read_stokes_kind}
     got = reader.get(kind, _read_aolp_kind)(d, entry, (n, h, w), where, jpath, rep)
     if got is None or cams is None:
@@ -131,7 +132,28 @@ def read_modality(root: Path, name: str, entry: Any, rep: Reporter) -> Modality 
         from tpmvs.polarimetry import aolp
 
         m.aolp = np.asarray(aolp(m.stokes), dtype=np.float32)
+    if m.stokes is not None:
+        _warn_unphysical(d, m.stokes, m.masks, rep)
     return m
+
+
+def _check_extra_views(d: Path, n: int, rep: Reporter) -> None:
+    """Files of views beyond ``views``: scene.json and the folder disagree."""
+    for sub in ("images", "masks", "stokes", "aolp"):
+        for p in sorted((d / sub).glob("*")) if (d / sub).is_dir() else ():
+            head = p.stem.split("_")[0]
+            if head.isdigit() and int(head) >= n:
+                rep.error(p, f"is a file of view {int(head)}, beyond the views = {n} of scene.json")
+                return
+
+
+def _warn_unphysical(d: Path, stokes: np.ndarray, masks: np.ndarray, rep: Reporter) -> None:
+    s = stokes[masks].astype(np.float64)
+    if len(s) == 0:
+        return
+    bad = (s[:, 0] <= 0) | (np.hypot(s[:, 1], s[:, 2]) > 1.001 * s[:, 0])
+    if bad.mean() > 0.01:
+        rep.warn(d, f"{100 * bad.mean():.1f}% of the object's pixels have s0 <= 0 or DoLP > 1")
 
 
 def _views(n: int, what: str):
