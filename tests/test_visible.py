@@ -78,7 +78,8 @@ def test_masks_match_the_analytic_sphere(plastic_sphere: tuple[Camera, dict]) ->
     # uniform ambient sky of the "window" light, radiance 0.15 in white.
     background = ~binary_dilation(out["masks"][0], iterations=2)
     s0 = out["stokes"][0, ..., 0]
-    np.testing.assert_allclose(s0[background], 0.15, rtol=0.03)
+    assert np.mean(s0[background]) == pytest.approx(0.15, rel=0.01)
+    np.testing.assert_allclose(s0[background], 0.15, rtol=0.15)  # spectral noise at spp/8
     np.testing.assert_allclose(out["stokes"][0, ..., 1:][background], 0.0, atol=1e-4)
 
 
@@ -119,6 +120,20 @@ def test_plastic_sphere_diffuse_aolp_is_phi_and_highlight_is_phi_plus_half_pi(
     assert np.median(err_d) < 3.0 and np.percentile(err_d, 90) < 8.0
     assert np.median(dolp(s)[lit_diffuse]) < 0.1  # diffuse polarisation is weak
     assert np.median(dolp(s)[highlight]) > 2 * np.median(dolp(s)[lit_diffuse])
+
+
+def test_object_window_matches_a_full_frame_render(plastic_sphere: tuple[Camera, dict]) -> None:
+    """The object is rendered in a crop window at full spp and the rest at spp/8: the
+    object must look as in a plain full-frame render, up to the path-tracing noise."""
+    cam, out = plastic_sphere
+    mesh = trimesh.creation.icosphere(subdivisions=5, radius=RADIUS)
+    kw = {"spp": 64, "light_dir": LIGHT_DIR, "progress": False, "seed": 7}
+    full = render_visible(mesh, [cam], "plastic", background_spp=64, **kw)
+    m = out["masks"][0]
+    a, b = out["stokes"][0][m], full["stokes"][0][m]
+    assert np.corrcoef(a[:, 0], b[:, 0])[0, 1] > 0.9
+    assert np.mean(a[:, 0]) == pytest.approx(np.mean(b[:, 0]), rel=0.02)
+    assert np.median(_angle_diff_deg(aolp(a), aolp(b))) < 5.0
 
 
 @pytest.mark.parametrize("material", ["glass", "conductor", "ceramic"])

@@ -54,7 +54,8 @@ def test_sensor_rays_match_opencv_pixel_rays() -> None:
             np.testing.assert_allclose(np.array(ray.d), d, atol=1e-5)
 
 
-def test_rendered_point_lands_on_its_opencv_pixel() -> None:
+@pytest.mark.parametrize("crop", [None, (20, 5, 15, 20)])
+def test_rendered_point_lands_on_its_opencv_pixel(crop: tuple[int, ...] | None) -> None:
     mf.require_mitsuba()
     K = np.array([[70.0, 0, 27.3], [0, 70.0, 14.8], [0, 0, 1]])  # off-centre principal point
     R, t = _rolled(*look_at([0.4, -2.0, 0.7], [0, 0, 0]), 0.4)
@@ -64,7 +65,7 @@ def test_rendered_point_lands_on_its_opencv_pixel() -> None:
         {
             "type": "scene",
             "integrator": {"type": "stokes", "nested": {"type": "path", "max_depth": 2}},
-            "sensor": mf.sensor_dict(cam, spp=64),
+            "sensor": mf.sensor_dict(cam, spp=64, crop=crop),
             "dot": {
                 "type": "sphere",
                 "center": X.tolist(),
@@ -77,6 +78,8 @@ def test_rendered_point_lands_on_its_opencv_pixel() -> None:
     s0 = np.asarray(dict(scene.sensors()[0].film().bitmap().split())["S0"])[..., 1]
     assert s0.max() > 0.5
     uv = pixel_grid(cam.width, cam.height)
+    if crop is not None:  # the film holds only the window (u0, v0, w, h)
+        uv = uv[crop[1] : crop[1] + crop[3], crop[0] : crop[0] + crop[2]]
     centroid = (uv * s0[..., None]).sum((0, 1)) / s0.sum()
     uv_ref, depth = project(X, K, R, t)
     assert depth > 0

@@ -98,19 +98,22 @@ def sensor_to_world(camera: Camera) -> np.ndarray:
     return M
 
 
-def sensor_dict(camera: Camera, spp: int, seed: int = 0) -> dict:
+def sensor_dict(
+    camera: Camera, spp: int, seed: int = 0, crop: tuple[int, int, int, int] | None = None
+) -> dict:
     """Mitsuba ``perspective`` sensor (box pixel filter, independent sampler) for ``camera``.
 
     Args:
         camera: an OpenCV :class:`~tpmvs.geometry.Camera` with square pixels.
         spp: samples per pixel.
         seed: the sampler's seed.
+        crop: ``(u0, v0, width, height)`` window of pixels to render, or None for all.
     """
     mi = require_mitsuba()
     check_square_pixels(camera)
     W, H = int(camera.width), int(camera.height)
     fx, cx, cy = camera.K[0, 0], camera.K[0, 2], camera.K[1, 2]
-    return {
+    d = {
         "type": "perspective",
         "fov_axis": "x",
         "fov": float(np.degrees(2.0 * np.arctan(W / (2.0 * fx)))),
@@ -129,6 +132,12 @@ def sensor_dict(camera: Camera, spp: int, seed: int = 0) -> dict:
         },
         "sampler": {"type": "independent", "sample_count": int(spp), "seed": int(seed)},
     }
+    if crop is not None:
+        u0, v0, w, h = (int(x) for x in crop)
+        if u0 < 0 or v0 < 0 or w < 1 or h < 1 or u0 + w > W or v0 + h > H:
+            raise InputError("crop", f"window {crop} does not fit in a {W} x {H} image")
+        d["film"] |= {"crop_offset_x": u0, "crop_offset_y": v0, "crop_width": w, "crop_height": h}
+    return d
 
 
 def camera_ray_dirs(camera: Camera) -> np.ndarray:

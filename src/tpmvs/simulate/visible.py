@@ -226,6 +226,7 @@ def render_visible(
     floor: bool | None = None,
     light_dir: Any = (0.5, -0.5, 0.7),
     max_depth: int | None = None,
+    background_spp: int | None = None,
     seed: int = 0,
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
@@ -246,6 +247,9 @@ def render_visible(
             for ``"glass"``, so that the background shows through it.
         light_dir: world direction from the object towards the window.
         max_depth: path length; None for 8 (glass) or 5.
+        background_spp: samples per pixel of the pixels more than 4 pixels away from
+            the object's bounding box (the object window gets ``spp``); None for
+            ``max(1, spp // 8)``; ``spp`` renders every pixel alike.
         seed: base seed; view ``i`` uses ``seed + i``.
         progress: show a progress bar over the views.
 
@@ -269,19 +273,40 @@ def render_visible(
 
     floor = material == "glass" if floor is None else bool(floor)
     depth = (8 if material == "glass" else 5) if max_depth is None else int(max_depth)
+    bg_spp = max(1, spp // 8) if background_spp is None else int(background_spp)
+    if not 1 <= bg_spp <= spp:
+        raise InputError("background_spp", f"must be in [1, spp={spp}], got {background_spp}")
     base = scene_dict(mesh, material, env, floor, light_dir, depth)
+    masks = object_masks(mesh, cameras)
     stokes = []
     for i, cam in enumerate(tqdm(cameras, desc="visible views", disable=not progress)):
-        scene = mi.load_dict({**base, "sensor": mf.sensor_dict(cam, spp, seed + i)})
-        mi.render(scene, spp=int(spp), seed=int(seed + i))
-        layers = dict(scene.sensors()[0].film().bitmap().split())
-        s = np.stack([np.asarray(layers[f"S{k}"], dtype=np.float64) @ _LUMA for k in range(3)], -1)
+        box = _object_window(masks[i], margin=4)
+        if bg_spp == spp or box is None:
+            s = _render_stokes(mi, base, cam, spp, seed + i, None)
+        else:
+            s = _render_stokes(mi, base, cam, bg_spp, seed + i, None)
+            u0, v0, w, h = box
+            s[v0 : v0 + h, u0 : u0 + w] = _render_stokes(mi, base, cam, spp, seed + i, box)
         stokes.append(mf.mitsuba_to_spec_stokes(s, cam))
     stokes = np.stack(stokes)
     images = polarizer_images_from_stokes(stokes, ANGLES_RAD).astype(np.float32)
-    return {
-        "images": images,
-        "stokes": stokes,
-        "masks": object_masks(mesh, cameras),
-        "angles_rad": ANGLES_RAD.copy(),
-    }
+    return {"images": images, "stokes": stokes, "masks": masks, "angles_rad": ANGLES_RAD.copy()}
+
+
+def _object_window(mask: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
+    """``(u0, v0, width, height)`` of the mask's bounding box grown by ``margin`` pixels."""
+    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+    if len(rows) == 0:
+        return None
+    H, W = mask.shape
+    v0, v1 = max(rows[0] - margin, 0), min(rows[-1] + margin + 1, H)
+    u0, u1 = max(cols[0] - margin, 0), min(cols[-1] + margin + 1, W)
+    return int(u0), int(v0), int(u1 - u0), int(v1 - v0)
+
+
+def _render_stokes(mi: Any, base: dict, cam: Camera, spp: int, seed: int, crop: Any) -> np.ndarray:
+    """Mitsuba-frame ``(h, w, 3)`` luminance Stokes of one view (or of its ``crop``)."""
+    scene = mi.load_dict({**base, "sensor": mf.sensor_dict(cam, spp, seed, crop)})
+    mi.render(scene, spp=int(spp), seed=int(seed))
+    layers = dict(scene.sensors()[0].film().bitmap().split())
+    return np.stack([np.asarray(layers[f"S{k}"], dtype=np.float64) @ _LUMA for k in range(3)], -1)
