@@ -156,6 +156,7 @@ def test_cli_simulate_writes_a_valid_scene(tmp_path, capsys):
     assert validate_scene(out) == []
     sim = json.loads((out / "scene.json").read_text())["simulation"]
     assert sim["netd_K"] == 0.05 and sim["seed"] == 7 and len(sim["hot_sources"]) == 1
+    assert sim["object"] == "bottle" and sim["distance_m"] > 0
     assert "wrote" in capsys.readouterr().out
 
 

@@ -140,7 +140,9 @@ def run(args: argparse.Namespace) -> int:
 
     config = config_from_args(args)
     mesh = load_object(args.mesh, size_m=args.size, up=args.up)
-    scene = simulate_scene(mesh, args.out, config, progress=not args.quiet)
+    scene = simulate_scene(
+        mesh, args.out, config, progress=not args.quiet, object_name=str(args.mesh)
+    )
     th = scene.thermal
     print(
         f"wrote {args.out}: {th.n_views} thermal views {th.width}x{th.height}, "

@@ -161,6 +161,7 @@ def simulate_scene(
     out: str | Path | None,
     config: SimConfig | None = None,
     progress: bool = True,
+    object_name: str | None = None,
 ) -> Scene:
     """Simulate a turntable capture of ``mesh`` and write it to the folder ``out``.
 
@@ -172,6 +173,7 @@ def simulate_scene(
             return the scene.
         config: the capture; None: :class:`SimConfig` defaults.
         progress: show progress bars.
+        object_name: what the mesh is (a built-in name or a file), for ``scene.json``.
 
     Returns:
         The :class:`~tpmvs.data.types.Scene` (thermal modality with ``images``,
@@ -198,7 +200,9 @@ def simulate_scene(
         meta=_thermal_meta(config),
     )
     visible = _visible_modality(mesh, cams, scale_mat, config, progress) if config.visible else None
-    sim = {**config.to_json(), "seconds": round(time.perf_counter() - start, 3)}
+    sim = config.to_json()
+    sim["distance_m"] = float(np.linalg.norm(cams[0].center - 0.5 * mesh.bounds.sum(0)))
+    sim.update(object=object_name, seconds=round(time.perf_counter() - start, 3))
     meta = {"units": "m", "simulation": sim}
     scene = Scene(
         root=Path(out) if out is not None else Path("."),
