@@ -114,6 +114,7 @@ def save_png(path: str | os.PathLike, image: Any, bits: int = 8) -> Path:
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(buf.tobytes())
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

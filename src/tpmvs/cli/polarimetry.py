@@ -1,0 +1,186 @@
+"""``tpmvs polarimetry RAW_OR_IMAGES... --out DIR``: Stokes, AoLP and DoLP maps.
+
+One input file is a raw 2×2 polarization mosaic (demosaiced with ``--layout``);
+three or more are images behind a polarizer at ``--angles``. Writes ``s0.png``
+(16-bit, scaled to the maximum), ``aolp.png`` (hue), ``dolp.png`` (grey),
+``aolp_dolp.png`` (hue = AoLP, value = DoLP), optionally ``mask.png``, and
+``stokes.npz`` (``stokes`` (H, W, 3) float32, ``angles_deg``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from tpmvs.errors import InputError, SceneError
+from tpmvs.polarimetry import (
+    aolp,
+    aolp_dolp_to_rgb,
+    aolp_to_rgb,
+    demosaic,
+    dolp,
+    dolp_to_rgb,
+    save_png,
+    stokes_from_polarizer_images,
+    thermal_mask,
+)
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "polarimetry",
+        help="AoLP/DoLP/s0 maps and Stokes from a raw mosaic or polarizer images",
+        description=(
+            "Compute linear Stokes vectors, AoLP and DoLP from one raw division-of-focal-"
+            "plane mosaic (e.g. Sony IMX250MZR) or from 3+ images taken behind a polarizer "
+            "at known angles (measured from the image +u axis towards +v), and write "
+            "colour maps and a .npz of the Stokes images."
+        ),
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument(
+        "inputs",
+        metavar="RAW_OR_IMAGES",
+        nargs="+",
+        type=Path,
+        help="one raw mosaic, or one image per polarizer angle (PNG, TIFF, NPY)",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument(
+        "--angles",
+        type=float,
+        nargs="+",
+        metavar="DEG",
+        default=None,
+        help="polarizer angle of each image, degrees (default 0 45 90 135 for 4)",
+    )
+    p.add_argument(
+        "--layout",
+        type=float,
+        nargs=4,
+        metavar=("R0C0", "R0C1", "R1C0", "R1C1"),
+        default=(90, 45, 135, 0),
+        help="2x2 mosaic angles in degrees, row-major",
+    )
+    p.add_argument(
+        "--method",
+        choices=("superpixel", "bilinear"),
+        default="superpixel",
+        help="demosaicing of a raw mosaic",
+    )
+    p.add_argument(
+        "--extinction-ratio",
+        type=float,
+        default=None,
+        help="polarizer T_max/T_min (default: ideal polarizer)",
+    )
+    p.add_argument(
+        "--dolp-max",
+        type=float,
+        default=None,
+        help="DoLP shown as full brightness (default: 99th percentile)",
+    )
+    p.add_argument(
+        "--mask",
+        choices=("none", "hot", "cold"),
+        default="none",
+        help="Otsu object mask on s0: object hotter or colder than background",
+    )
+    p.set_defaults(func=run)
+
+
+def read_image(path: Path) -> np.ndarray:
+    """A single-channel image as float64 ``(H, W)``; ``SceneError`` names the file."""
+    if not path.is_file():
+        raise SceneError(path, "no such file")
+    suffix = path.suffix.lower()
+    try:
+        if suffix == ".npy":
+            img = np.load(path)
+        elif suffix in (".tif", ".tiff"):
+            import tifffile
+
+            img = tifffile.imread(path)
+        else:
+            import cv2
+
+            img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    except Exception as e:  # any reader failure is a bad file
+        raise SceneError(path, f"cannot read image: {e}") from e
+    if img is None:
+        raise SceneError(path, "cannot read image (unknown or corrupt format)")
+    img = np.squeeze(np.asarray(img))
+    if img.ndim != 2:
+        raise SceneError(path, f"expected a single-channel image, got shape {img.shape}")
+    img = img.astype(np.float64)
+    if not np.all(np.isfinite(img)):
+        raise SceneError(path, f"has {int((~np.isfinite(img)).sum())} non-finite pixel(s)")
+    return img
+
+
+def _load(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
+    if len(args.inputs) == 1:
+        if args.angles is not None:
+            raise InputError("--angles", "is for several images; one input is a raw mosaic")
+        layout = (tuple(args.layout[:2]), tuple(args.layout[2:]))
+        d = demosaic(read_image(args.inputs[0]), layout, method=args.method)
+        return d.images, d.angles_rad
+    angles = args.angles
+    if angles is None:
+        if len(args.inputs) != 4:
+            raise InputError("--angles", f"needed for {len(args.inputs)} images")
+        angles = [0.0, 45.0, 90.0, 135.0]
+    if len(angles) != len(args.inputs):
+        raise InputError("--angles", f"{len(angles)} angles for {len(args.inputs)} images")
+    images = [read_image(p) for p in args.inputs]
+    for p, im in zip(args.inputs[1:], images[1:]):
+        if im.shape != images[0].shape:
+            raise SceneError(
+                p, f"size {im.shape} differs from {args.inputs[0]}'s {images[0].shape}"
+            )
+    return np.stack(images, axis=-1), np.deg2rad(angles)
+
+
+def _save_npz(path: Path, **arrays: np.ndarray) -> None:
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
+    os.close(fd)
+    try:
+        np.savez_compressed(tmp, **arrays)
+        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def run(args: argparse.Namespace) -> int:
+    images, angles = _load(args)
+    s = stokes_from_polarizer_images(images, angles, args.extinction_ratio)
+    a, d = aolp(s), dolp(s)
+    mask = None if args.mask == "none" else thermal_mask(s[..., 0], args.mask == "hot")
+    out = args.out
+    out.mkdir(parents=True, exist_ok=True)
+    top = float(s[..., 0].max())
+    save_png(out / "s0.png", s[..., 0] / top if top > 0 else s[..., 0], bits=16)
+    save_png(out / "aolp.png", aolp_to_rgb(a, mask))
+    save_png(out / "dolp.png", dolp_to_rgb(d, args.dolp_max, mask))
+    save_png(out / "aolp_dolp.png", aolp_dolp_to_rgb(a, d, args.dolp_max, mask))
+    extra = {}
+    if mask is not None:
+        save_png(out / "mask.png", mask.astype(np.uint8) * 255)
+        extra["mask"] = mask
+    _save_npz(
+        out / "stokes.npz", stokes=s.astype(np.float32), angles_deg=np.rad2deg(angles), **extra
+    )
+    h, w = s.shape[:2]
+    print(
+        f"{len(angles)} polarizer images of {w}x{h} -> {out}/"
+        "{s0,aolp,dolp,aolp_dolp}.png, stokes.npz"
+    )
+    sel = mask if mask is not None else np.ones((h, w), bool)
+    print(f"median DoLP {np.median(d[sel]):.4f}, median s0 {np.median(s[..., 0][sel]):.4g}")
+    return 0

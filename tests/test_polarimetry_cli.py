@@ -1,0 +1,115 @@
+"""``tpmvs polarimetry``: raw mosaics and polarizer images in, maps and Stokes out."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import tifffile
+
+from tpmvs.cli.main import main
+from tpmvs.polarimetry import mosaic, polarizer_images_from_stokes
+
+RNG = np.random.default_rng(2)
+
+
+def _stokes(h=12, w=16):
+    s = np.zeros((h, w, 3))
+    s[..., 0] = RNG.uniform(100, 200, (h, w))
+    phi = RNG.uniform(0, np.pi, (h, w))
+    s[..., 1] = 0.3 * s[..., 0] * np.cos(2 * phi)
+    s[..., 2] = 0.3 * s[..., 0] * np.sin(2 * phi)
+    return s
+
+
+def test_images_at_angles(tmp_path):
+    s = _stokes()
+    angles = [10, 60, 110, 160]
+    images = polarizer_images_from_stokes(s, np.deg2rad(angles)).astype(np.float32)
+    paths = []
+    for k, a in enumerate(angles):
+        paths.append(str(tmp_path / f"im_{a:03d}.tiff"))
+        tifffile.imwrite(paths[-1], images[..., k])
+    out = tmp_path / "out"
+    assert main(["polarimetry", *paths, "--angles", *map(str, angles), "--out", str(out)]) == 0
+    data = np.load(out / "stokes.npz")
+    np.testing.assert_allclose(data["stokes"], s, rtol=1e-5, atol=1e-3)
+    np.testing.assert_allclose(data["angles_deg"], angles)
+    for name in ("s0", "aolp", "dolp", "aolp_dolp"):
+        img = cv2.imread(str(out / f"{name}.png"), cv2.IMREAD_UNCHANGED)
+        assert img.shape[:2] == s.shape[:2]
+    assert cv2.imread(str(out / "s0.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16
+
+
+def test_raw_mosaic_with_mask(tmp_path):
+    s = _stokes(20, 24)
+    s[5:15, 6:18, 0] += 400.0  # a hot block
+    quad = np.deg2rad([0, 45, 90, 135])
+    raw = np.round(mosaic(polarizer_images_from_stokes(s, quad))).astype(np.uint16)
+    cv2.imwrite(str(tmp_path / "raw.png"), raw)
+    out = tmp_path / "out"
+    assert main(["polarimetry", str(tmp_path / "raw.png"), "--out", str(out), "--mask", "hot"]) == 0
+    data = np.load(out / "stokes.npz")
+    np.testing.assert_allclose(data["stokes"], s, atol=1.5)  # raw was rounded to integers
+    m, block, grown = data["mask"], np.zeros((20, 24), bool), np.zeros((20, 24), bool)
+    block[5:15, 6:18], grown[4:16, 5:19] = True, True
+    assert m[6:14, 7:17].all() and not m[~grown].any()  # opening may round the corners
+    assert (m & block).sum() / (m | block).sum() > 0.85
+
+
+def test_errors_name_the_file_or_option(tmp_path, capsys):
+    a = tmp_path / "a.npy"
+    np.save(a, np.ones((4, 4)))
+    np.save(tmp_path / "b.npy", np.ones((4, 6)))
+    out = str(tmp_path / "o")
+    assert (
+        main(
+            [
+                "polarimetry",
+                str(a),
+                str(tmp_path / "missing.png"),
+                str(a),
+                "--angles",
+                "0",
+                "60",
+                "120",
+                "--out",
+                out,
+            ]
+        )
+        == 1
+    )
+    assert "missing.png: no such file" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "polarimetry",
+                str(a),
+                str(tmp_path / "b.npy"),
+                str(a),
+                "--angles",
+                "0",
+                "60",
+                "120",
+                "--out",
+                out,
+            ]
+        )
+        == 1
+    )
+    assert "b.npy: size" in capsys.readouterr().err
+    assert main(["polarimetry", str(a), str(a), str(a), "--out", out]) == 1
+    assert "--angles" in capsys.readouterr().err
+    assert (
+        main(["polarimetry", str(a), str(a), str(a), "--angles", "0", "180", "90", "--out", out])
+        == 1
+    )
+    assert "angles_rad" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("shape", [(5, 4), (4, 4, 3)])
+def test_bad_raw(tmp_path, capsys, shape):
+    p = tmp_path / "raw.npy"
+    np.save(p, np.ones(shape))
+    assert main(["polarimetry", str(p), "--out", str(tmp_path / "o")]) == 1
+    assert "raw" in capsys.readouterr().err
