@@ -156,7 +156,11 @@ def _warn_unphysical(d: Path, stokes: np.ndarray, masks: np.ndarray, rep: Report
         rep.warn(d, f"{100 * bad.mean():.1f}% of the object's pixels have s0 <= 0 or DoLP > 1")
 
 
-def _views(n: int, what: str):
+# what a kind reader returns: the masks and the Modality fields it fills
+_Read = tuple[np.ndarray, dict[str, np.ndarray]]
+
+
+def _views(n: int, what: str) -> tqdm:
     return tqdm(range(n), desc=f"reading {what}", unit="view", leave=False, disable=None)
 
 
@@ -165,7 +169,14 @@ def _read_masks(d: Path, n: int, h: int, w: int, rep: Reporter) -> np.ndarray | 
     return None if any(m is None for m in masks) else np.stack(masks)
 
 
-def _read_angles_kind(d, entry, nhw, where, jpath, rep):
+def _read_angles_kind(
+    d: Path,
+    entry: dict[str, Any],
+    nhw: tuple[int, int, int],
+    where: str,
+    jpath: Path,
+    rep: Reporter,
+) -> _Read | None:
     n, h, w = nhw
     angles = parse_angles(entry, where, jpath, rep)
     try:
@@ -199,7 +210,14 @@ def _read_angles_kind(d, entry, nhw, where, jpath, rep):
     return masks, {"images": images, "angles_rad": angles, "stokes": stokes}
 
 
-def _read_stokes_kind(d, entry, nhw, where, jpath, rep):
+def _read_stokes_kind(
+    d: Path,
+    entry: dict[str, Any],
+    nhw: tuple[int, int, int],
+    where: str,
+    jpath: Path,
+    rep: Reporter,
+) -> _Read | None:
     n, h, w = nhw
     masks = _read_masks(d, n, h, w, rep)
     views = []
@@ -213,7 +231,14 @@ def _read_stokes_kind(d, entry, nhw, where, jpath, rep):
     return masks, {"stokes": np.stack(views)}
 
 
-def _read_aolp_kind(d, entry, nhw, where, jpath, rep):
+def _read_aolp_kind(
+    d: Path,
+    entry: dict[str, Any],
+    nhw: tuple[int, int, int],
+    where: str,
+    jpath: Path,
+    rep: Reporter,
+) -> _Read | None:
     n, h, w = nhw
     aolps, masks = [], []
     for i in _views(n, f"{d.name} AoLP"):
@@ -241,12 +266,13 @@ def read_gt(root: Path, mods: dict[str, Modality | None], rep: Reporter) -> Grou
         import trimesh
 
         try:
-            loaded = trimesh.load(mesh, force="mesh", process=False)
-            if len(loaded.faces) == 0:
-                rep.error(mesh, "has no faces")
-            gt.mesh_path = mesh
-        except Exception as e:
+            n_faces = len(trimesh.load(mesh, force="mesh", process=False).faces)
+        except Exception as e:  # trimesh raises many kinds on a broken file
             rep.error(mesh, f"cannot be read as a mesh ({type(e).__name__}: {e})")
+            n_faces = None
+        if n_faces == 0:
+            rep.error(mesh, "has no faces")
+        gt.mesh_path = mesh if n_faces else None
     for name, m in mods.items():
         folder = root / "gt" / f"{name}_normals"
         if m is None or not folder.is_dir():
