@@ -77,6 +77,7 @@ class GridSDF(SDFField):
         sizes = [r**3 for r in self.resolutions]
         offsets = torch.tensor([0, *sizes[:-1]]).cumsum(0)
         self.register_buffer("offsets", offsets, persistent=False)
+        self.register_buffer("res_tensor", torch.tensor(self.resolutions), persistent=False)
         self.table = nn.Parameter(torch.empty(sum(sizes), cfg.n_features).uniform_(-1e-4, 1e-4))
         layers: list[nn.Module] = []
         width = 3 + cfg.n_levels * cfg.n_features
@@ -102,42 +103,42 @@ class GridSDF(SDFField):
     def encode(self, x: torch.Tensor, with_grad: bool = False):
         """Trilinearly interpolated features ``(N, n_levels * n_features)`` of ``x`` ``(N, 3)``.
 
-        With ``with_grad`` also returns their analytic Jacobian ``(N, C, 3)``.
+        One gather for all active levels (so the backward pass fills the table's
+        gradient once, not once per level). With ``with_grad`` also returns the
+        analytic Jacobian ``(N, n_levels * n_features, 3)``.
         """
-        b = self.cfg.bound
+        b, n_f, n_act = self.cfg.bound, self.cfg.n_features, self.active_levels
+        N = x.shape[0]
         u = ((x.clamp(-b, b) + b) / (2 * b)).to(self.table.dtype)  # (N, 3) in [0, 1]
-        inside = ((x > -b) & (x < b)).to(u.dtype)  # clamping kills the gradient outside
+        res = self.res_tensor[:n_act].to(u)  # (L,)
+        p = u[:, None, :] * (res[:, None] - 1)  # (N, L, 3)
+        p0 = p.detach().floor().clamp_min(0).minimum(res[:, None] - 2)
+        f = p - p0  # fractional position, differentiable in x
         corners = _CORNERS.to(x.device)
+        idx = p0.long()[:, :, None, :] + corners  # (N, L, 8, 3)
+        r = self.res_tensor[:n_act, None]
+        flat = idx[..., 0] + r * (idx[..., 1] + r * idx[..., 2]) + self.offsets[:n_act, None]
+        table = self.table.index_select(0, flat.reshape(-1)).view(N, n_act, 8, n_f)
         sel = corners.bool()
-        feats_out, grads_out = [], []
-        n_f = self.cfg.n_features
-        for lvl, res in enumerate(self.resolutions):
-            if lvl >= self.active_levels:
-                feats_out.append(u.new_zeros(len(u), n_f))
-                grads_out.append(u.new_zeros(len(u), n_f, 3))
-                continue
-            p = u * (res - 1)
-            p0 = p.detach().floor().clamp(0, res - 2)
-            f = p - p0  # (N, 3) fractional position, differentiable in x
-            idx = p0.long()[:, None, :] + corners  # (N, 8, 3)
-            flat = idx[..., 0] + res * (idx[..., 1] + res * idx[..., 2]) + self.offsets[lvl]
-            table = self.table.index_select(0, flat.reshape(-1)).view(len(u), 8, n_f)
-            fac = torch.where(sel, f[:, None, :], 1 - f[:, None, :])  # (N, 8, 3)
-            w = fac.prod(-1)  # (N, 8)
-            feats_out.append((w[..., None] * table).sum(1))
-            if with_grad:
-                sign = sel.to(u.dtype) * 2 - 1  # d fac / d f
-                # d w / d f_d = sign_d * prod of the other two factors
-                dw = torch.stack(
-                    [sign[:, d] * fac[..., (d + 1) % 3] * fac[..., (d + 2) % 3] for d in range(3)],
-                    dim=-1,
-                )  # (N, 8, 3)
-                scale = (res - 1) / (2 * b) * inside  # d f / d x, (N, 3)
-                grads_out.append(torch.einsum("ncf,ncd->nfd", table, dw) * scale[:, None, :])
-        enc = torch.cat(feats_out, dim=-1)
+        fac = torch.where(sel, f[:, :, None, :], 1 - f[:, :, None, :])  # (N, L, 8, 3)
+        w = fac.prod(-1)  # (N, L, 8)
+        enc = (w[..., None] * table).sum(2).reshape(N, n_act * n_f)
+        pad = self.cfg.n_levels - n_act
+        if pad:
+            enc = torch.cat([enc, enc.new_zeros(N, pad * n_f)], dim=1)
         if not with_grad:
             return enc
-        return enc, torch.cat(grads_out, dim=1)
+        sign = sel.to(u.dtype) * 2 - 1  # d fac / d f
+        dw = torch.stack(
+            [sign[:, d] * fac[..., (d + 1) % 3] * fac[..., (d + 2) % 3] for d in range(3)], dim=-1
+        )  # (N, L, 8, 3): d w / d f_d, the product of the other two factors
+        inside = ((x > -b) & (x < b)).to(u.dtype)  # clamping kills the gradient outside
+        scale = (res - 1)[None, :, None] / (2 * b) * inside[:, None, :]  # (N, L, 3)
+        jac = torch.einsum("nlcf,nlcd->nlfd", table, dw) * scale[:, :, None, :]
+        jac = jac.reshape(N, n_act * n_f, 3)
+        if pad:
+            jac = torch.cat([jac, jac.new_zeros(N, pad * n_f, 3)], dim=1)
+        return enc, jac
 
     def _analytic(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """SDF ``(N,)`` and gradient ``(N, 3)`` by forward-mode differentiation."""
