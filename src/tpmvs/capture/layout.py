@@ -1,0 +1,218 @@
+"""The capture folder (``tpmvs-capture/1``): reading ``capture.json`` and finding files.
+
+See ``docs/capture.md`` for the layout. Everything here validates as it reads and
+raises :class:`~tpmvs.errors.SceneError` naming the file at fault.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from tpmvs.capture.boards import BoardSpec
+from tpmvs.errors import InputError, SceneError
+
+CAPTURE_FORMAT = "tpmvs-capture/1"
+IMAGE_EXTS = (".tif", ".tiff", ".png", ".pgm")
+CAMERA_KINDS = ("angles", "mosaic", "intensity")
+_FRAME = re.compile(r"^(\d{3})_(\d+)$")
+
+
+@dataclass
+class CameraSpec:
+    """One camera of the rig, as ``capture.json`` describes it.
+
+    Attributes:
+        name: ``"thermal"`` or ``"visible"``.
+        kind: ``"angles"`` (one frame per polarizer angle, rotating polarizer),
+            ``"mosaic"`` (division-of-focal-plane raw frames, demosaiced) or
+            ``"intensity"`` (plain grey images: markers only, no modality written).
+        angles_deg: polarizer angles of ``"angles"`` cameras, whole degrees.
+        extinction_ratio: polarizer extinction ratio (Tmax/Tmin), None for ideal.
+        layout: mosaic layout name for ``"mosaic"`` cameras (``"IMX250MZR"``).
+        image_units: what the written images hold (e.g. ``"counts"``).
+        calibration_board: the board its intrinsics are calibrated from.
+    """
+
+    name: str
+    kind: str
+    angles_deg: list[int] = field(default_factory=list)
+    extinction_ratio: float | None = None
+    layout: str = "IMX250MZR"
+    image_units: str = "counts"
+    calibration_board: BoardSpec | None = None
+
+
+@dataclass
+class Capture:
+    """A parsed capture folder.
+
+    Attributes:
+        root: the folder.
+        meta: ``capture.json`` as read.
+        thermal: the thermal camera; ``visible`` the visible one (or None).
+        stereo_board: board of the stereo pairs (defaults to the thermal board).
+        n_views: number of turntable views (``views/000`` ...).
+        markers: ArUco board entry of ``capture.json`` (or None).
+        poses: ``"aruco"`` or an explicit list of world-to-visible 4×4 matrices.
+    """
+
+    root: Path
+    meta: dict[str, Any]
+    thermal: CameraSpec
+    visible: CameraSpec | None
+    stereo_board: BoardSpec | None
+    n_views: int
+    markers: dict[str, Any] | None
+    poses: Any
+
+    def view_dir(self, i: int) -> Path:
+        return self.root / "views" / f"{i:03d}"
+
+
+def _camera(d: Any, name: str) -> CameraSpec:
+    if not isinstance(d, dict):
+        raise InputError(name, f"must be an object, got {d!r}")
+    kind = d.get("kind", "angles" if name == "thermal" else "intensity")
+    if kind not in CAMERA_KINDS:
+        raise InputError(f"{name}.kind", f"must be one of {CAMERA_KINDS}, got {kind!r}")
+    angles = [int(a) for a in d.get("polarizer_angles_deg", [0, 45, 90, 135])]
+    if kind == "angles" and len({a % 180 for a in angles}) < 3:
+        raise InputError(
+            f"{name}.polarizer_angles_deg",
+            f"needs at least 3 distinct angles mod 180 to determine linear Stokes, got {angles}",
+        )
+    er = d.get("extinction_ratio")
+    if er is not None and not float(er) > 1:
+        raise InputError(f"{name}.extinction_ratio", f"must be > 1 (Tmax/Tmin), got {er!r}")
+    board = d.get("calibration_board")
+    return CameraSpec(
+        name=name,
+        kind=kind,
+        angles_deg=angles if kind == "angles" else [],
+        extinction_ratio=None if er is None else float(er),
+        layout=d.get("layout", "IMX250MZR"),
+        image_units=d.get("image_units", "counts"),
+        calibration_board=None
+        if board is None
+        else BoardSpec.from_dict(board, f"{name}.calibration_board"),
+    )
+
+
+def load_capture(root: str | Path) -> Capture:
+    """Parse ``root/capture.json`` and check that the view folders exist.
+
+    Raises:
+        SceneError: naming ``capture.json`` or the missing folder.
+    """
+    root = Path(root)
+    path = root / "capture.json"
+    if not path.is_file():
+        raise SceneError(path, "missing: a capture folder needs a capture.json (docs/capture.md)")
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise SceneError(path, f"cannot be read as JSON ({e})") from e
+    if meta.get("format") != CAPTURE_FORMAT:
+        raise SceneError(path, f"format must be {CAPTURE_FORMAT!r}, got {meta.get('format')!r}")
+    try:
+        thermal = _camera(meta.get("thermal", {}), "thermal")
+        visible = None if meta.get("visible") is None else _camera(meta["visible"], "visible")
+        sb = meta.get("stereo_board")
+        stereo = BoardSpec.from_dict(sb, "stereo_board") if sb else thermal.calibration_board
+    except InputError as e:
+        raise SceneError(path, str(e)) from e
+    views = sorted(p for p in (root / "views").glob("[0-9][0-9][0-9]") if p.is_dir())
+    n = int(meta.get("views", len(views)))
+    if n < 1:
+        raise SceneError(root / "views", "no view folders (views/000, views/001, ...)")
+    for i in range(n):
+        if not (root / "views" / f"{i:03d}").is_dir():
+            raise SceneError(root / "views" / f"{i:03d}", f"missing: capture.json says {n} views")
+    poses = meta.get("poses", "aruco")
+    if poses != "aruco" and (not isinstance(poses, list) or len(poses) != n):
+        raise SceneError(
+            path, f"poses must be 'aruco' or a list of {n} 4x4 world-to-visible matrices"
+        )
+    return Capture(root, meta, thermal, visible, stereo, n, meta.get("markers"), poses)
+
+
+def read_image(path: Path) -> np.ndarray:
+    """Read one raw frame as float64 ``(H, W)`` (colour PNGs are averaged to grey).
+
+    Raises:
+        SceneError: if the file is missing, unreadable or holds non-finite values.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SceneError(path, "missing")
+    if path.suffix.lower() in (".tif", ".tiff"):
+        import tifffile
+
+        try:
+            img = tifffile.imread(path)
+        except Exception as e:  # tifffile raises many kinds
+            raise SceneError(path, f"not a readable TIFF ({e})") from e
+    else:
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise SceneError(path, "not a readable image")
+    img = np.asarray(img, dtype=np.float64)
+    if img.ndim == 3:
+        img = img[..., :3].mean(axis=2)
+    if img.ndim != 2:
+        raise SceneError(path, f"expected a 2-D grey image, got shape {img.shape}")
+    if not np.all(np.isfinite(img)):
+        raise SceneError(path, "contains NaN or infinite pixels")
+    return img
+
+
+def list_images(folder: Path, pattern: str = "*") -> list[Path]:
+    """Sorted image files of ``folder`` matching ``pattern`` (empty if no folder)."""
+    return sorted(p for p in Path(folder).glob(pattern) if p.suffix.lower() in IMAGE_EXTS)
+
+
+def read_stack(paths: list[Path], what: str) -> np.ndarray:
+    """Read frames of one size and return their mean ``(H, W)``.
+
+    Raises:
+        SceneError: naming the first file whose size differs from the first's.
+    """
+    if not paths:
+        raise SceneError(Path(what), "no frames found")
+    first = read_image(paths[0])
+    acc = first.copy()
+    for p in paths[1:]:
+        img = read_image(p)
+        if img.shape != first.shape:
+            raise SceneError(
+                p,
+                f"size {img.shape[::-1]} differs from {paths[0].name}'s {first.shape[::-1]} (W, H)",
+            )
+        acc += img
+    return acc / len(paths)
+
+
+def angle_frames(folder: Path, angles_deg: list[int]) -> dict[int, list[Path]]:
+    """Frames ``<aaa>_<k>.<ext>`` of ``folder`` grouped by polarizer angle.
+
+    Raises:
+        SceneError: naming the folder and the angle for which no frame exists.
+    """
+    groups: dict[int, list[Path]] = {a: [] for a in angles_deg}
+    for p in list_images(folder):
+        m = _FRAME.match(p.stem)
+        if m and int(m.group(1)) in groups:
+            groups[int(m.group(1))].append(p)
+    for a, files in groups.items():
+        if not files:
+            raise SceneError(
+                folder, f"no frame for polarizer angle {a} deg (expected {a:03d}_<k>.tiff)"
+            )
+    return groups

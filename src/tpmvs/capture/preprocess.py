@@ -1,0 +1,188 @@
+"""Raw frames of one view -> clean polarizer-angle images: averaging, offsets
+(shutter frames), flat field, demosaicing, extinction-ratio correction,
+undistortion and masks.
+
+Thermal radiometry: ``clean = (mean(frames) - offset) / gain`` where ``offset`` is
+the mean of the shutter frames (per view if given, else the capture's) and
+``gain = (flat - offset_flat) / mean(flat - offset_flat)`` from optional
+flat-field frames. The result stays in counts (``image_units``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from tpmvs.capture.layout import CameraSpec, Capture, angle_frames, list_images, read_stack
+from tpmvs.errors import SceneError
+
+
+def demosaic_frame(raw: np.ndarray, layout: str | list) -> tuple[np.ndarray, np.ndarray]:
+    """Superpixel demosaic of a division-of-focal-plane frame.
+
+    Returns:
+        ``(H/2, W/2, 4)`` images and their ``(4,)`` polarizer angles (radians).
+    """
+    from tpmvs.polarimetry import IMX250MZR_LAYOUT, demosaic
+
+    lay = IMX250MZR_LAYOUT if layout in ("IMX250MZR", None) else layout
+    d = demosaic(raw, lay, method="superpixel")
+    return d.images, d.angles_rad
+
+
+@dataclass
+class Radiometry:
+    """Thermal offset and flat-field gain shared by all views (None = not given)."""
+
+    offset: np.ndarray | None = None
+    gain: np.ndarray | None = None
+
+
+def load_radiometry(capture: Capture) -> Radiometry:
+    """Read ``shutter/thermal_*`` and ``flat/thermal_*`` if the capture has them."""
+    shutter = list_images(capture.root / "shutter", "thermal_*")
+    flat = list_images(capture.root / "flat", "thermal_*")
+    offset = read_stack(shutter, str(capture.root / "shutter")) if shutter else None
+    gain = None
+    if flat:
+        f = read_stack(flat, str(capture.root / "flat")) - (0.0 if offset is None else offset)
+        if np.any(f <= 0):
+            raise SceneError(
+                capture.root / "flat", "flat-field frames are not brighter than the shutter frames"
+            )
+        gain = f / f.mean()
+    return Radiometry(offset, gain)
+
+
+def _check_size(img: np.ndarray, size: tuple[int, int], where: Path) -> None:
+    if (img.shape[1], img.shape[0]) != size:
+        raise SceneError(
+            where, f"image size {img.shape[::-1]} (W, H) differs from the calibrated {size}"
+        )
+
+
+def thermal_images(capture: Capture, i: int, rad: Radiometry, size: tuple[int, int]) -> np.ndarray:
+    """Offset- and gain-corrected mean frames of view ``i`` at each angle, ``(H, W, A)``.
+
+    Raises:
+        SceneError: for a missing angle, mixed frame sizes, or a size that differs
+            from the calibration's ``size`` (W, H), naming the file or folder.
+    """
+    spec = capture.thermal
+    folder = capture.view_dir(i) / "thermal"
+    groups = angle_frames(folder, spec.angles_deg)
+    shutter = list_images(folder, "shutter_*")
+    offset = read_stack(shutter, str(folder)) if shutter else rad.offset
+    out = []
+    for a in spec.angles_deg:
+        img = read_stack(groups[a], str(folder))
+        _check_size(img, size, groups[a][0])
+        if offset is not None:
+            if offset.shape != img.shape:
+                raise SceneError(
+                    shutter[0] if shutter else capture.root / "shutter",
+                    "size differs from the frames",
+                )
+            img = img - offset
+        if rad.gain is not None:
+            img = img / rad.gain
+        out.append(img)
+    return np.stack(out, axis=-1)
+
+
+def visible_images(
+    capture: Capture, i: int, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Mean visible frames of view ``i`` scaled to [0, 1], ``(h, w, A)`` and angles (rad).
+
+    Mosaic cameras: every image of ``views/<iii>/visible/`` is a raw frame of the
+    same view (averaged, then demosaiced). Angle cameras: ``<aaa>_<k>.png``.
+    """
+    spec = capture.visible
+    assert spec is not None
+    folder = capture.view_dir(i) / "visible"
+    full = float(2 ** int(capture.meta["visible"].get("bits", 8)) - 1)
+    if spec.kind == "mosaic":
+        files = list_images(folder)
+        if not files:
+            raise SceneError(folder, "no raw visible frames")
+        images, angles = demosaic_frame(read_stack(files, str(folder)), spec.layout)
+        where = files[0]
+    else:
+        groups = angle_frames(folder, spec.angles_deg)
+        images = np.stack([read_stack(groups[a], str(folder)) for a in spec.angles_deg], axis=-1)
+        angles = np.deg2rad(spec.angles_deg)
+        where = groups[spec.angles_deg[0]][0]
+    _check_size(images[..., 0], size, where)
+    return images / full, np.asarray(angles, np.float64)
+
+
+def correct_extinction(
+    images: np.ndarray, angles: np.ndarray, spec: CameraSpec
+) -> tuple[np.ndarray, np.ndarray]:
+    """Stokes ``(H, W, 3)`` with the polarizer's extinction ratio undone, and the
+    images an ideal polarizer would give at ``angles`` ``(H, W, A)``."""
+    from tpmvs.polarimetry import polarizer_images_from_stokes, stokes_from_polarizer_images
+
+    stokes = stokes_from_polarizer_images(images, angles, spec.extinction_ratio)
+    return stokes, polarizer_images_from_stokes(stokes, angles)
+
+
+class Undistorter:
+    """Remaps images of a calibrated camera onto the same ``K`` without distortion."""
+
+    def __init__(self, K: np.ndarray, dist: np.ndarray, width: int, height: int) -> None:
+        self.maps = cv2.initUndistortRectifyMap(K, dist, None, K, (width, height), cv2.CV_32FC1)
+
+    def __call__(self, img: np.ndarray, nearest: bool = False) -> np.ndarray:
+        """Undistort ``(H, W)`` or ``(H, W, C)`` (any C); outside the image -> 0."""
+        interp = cv2.INTER_NEAREST if nearest else cv2.INTER_LINEAR
+        src = np.asarray(img, np.float32)
+        chans = [src] if src.ndim == 2 else [src[..., c] for c in range(src.shape[-1])]
+        out = [
+            cv2.remap(c, *self.maps, interp, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            for c in chans
+        ]
+        return out[0] if src.ndim == 2 else np.stack(out, axis=-1)
+
+
+def view_mask(
+    capture: Capture, i: int, camera: str, s0: np.ndarray, undistort: Undistorter
+) -> np.ndarray:
+    """Object mask of one view: ``views/<iii>/mask_<camera>.png`` (raw geometry,
+    undistorted here) if the user gave one, else a threshold of the undistorted s0.
+
+    Raises:
+        SceneError: naming the mask file (or view) when the mask is empty.
+    """
+    from tpmvs.polarimetry import thermal_mask
+
+    user = capture.view_dir(i) / f"mask_{camera}.png"
+    if user.is_file():
+        raw = cv2.imread(str(user), cv2.IMREAD_GRAYSCALE)
+        if raw is None:
+            raise SceneError(user, "not a readable PNG mask")
+        if (
+            camera == "visible"
+            and capture.visible
+            and capture.visible.kind == "mosaic"
+            and raw.shape != s0.shape
+        ):
+            raw = raw[::2, ::2]  # a mask drawn on the raw frame
+        if raw.shape != s0.shape:
+            raise SceneError(
+                user, f"size {raw.shape[::-1]} differs from the images' {s0.shape[::-1]}"
+            )
+        m = undistort((raw > 127).astype(np.float32), nearest=True) > 0.5
+        where = user
+    else:
+        brighter = capture.meta.get(camera, {}).get("object_brighter", True)
+        valid = undistort(np.ones_like(s0), nearest=True) > 0.5
+        m = thermal_mask(np.where(valid, s0, np.median(s0[valid])), object_hotter=brighter) & valid
+        where = capture.view_dir(i)
+    if not m.any():
+        raise SceneError(where, f"the {camera} mask of view {i} is empty")
+    return m

@@ -1,0 +1,174 @@
+"""Calibrating a whole capture folder and the ``calibration.json`` file.
+
+``calibration.json`` (``tpmvs-calibration/1``) holds, per camera, ``K`` (3×3, px),
+``dist`` (OpenCV k1 k2 p1 p2 k3), ``width``/``height``, the reprojection RMS
+overall and per image, and the images where the board was not found; and under
+``stereo`` the rigid transform ``x_thermal = R_s x_visible + t_s`` (metres).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tpmvs.capture.calibration import (
+    CameraCalibration,
+    StereoCalibration,
+    calibrate_intrinsics,
+    calibrate_stereo,
+)
+from tpmvs.capture.layout import CameraSpec, Capture, list_images, read_image
+from tpmvs.errors import SceneError
+
+CALIBRATION_FORMAT = "tpmvs-calibration/1"
+
+
+@dataclass
+class RigCalibration:
+    """Intrinsics of both cameras and the stereo extrinsics (visible may be None)."""
+
+    thermal: CameraCalibration
+    visible: CameraCalibration | None = None
+    stereo: StereoCalibration | None = None
+
+
+def grey_for_detection(spec: CameraSpec, image: np.ndarray) -> np.ndarray:
+    """The grey image a camera's board and marker detection runs on.
+
+    Mosaic (division-of-focal-plane) frames are demosaiced and their four
+    channels averaged, so every image of that camera, calibration included, lives
+    at the demosaiced resolution ``(H/2, W/2)``.
+    """
+    if spec.kind != "mosaic":
+        return image
+    from tpmvs.capture.preprocess import demosaic_frame
+
+    images, _ = demosaic_frame(image, spec.layout)
+    return images.mean(axis=-1)
+
+
+def _read_set(spec: CameraSpec, files: list[Path]) -> list[tuple[str, np.ndarray]]:
+    return [(str(p), grey_for_detection(spec, read_image(p))) for p in files]
+
+
+def calibrate_capture(capture: Capture) -> RigCalibration:
+    """Run every calibration the capture folder provides images for.
+
+    Reads ``calibration/thermal/*``, ``calibration/visible/*`` and the pairs
+    ``calibration/stereo/<k>_visible.*`` + ``<k>_thermal.*``.
+
+    Raises:
+        SceneError: naming the folder with no images, or the files at fault.
+    """
+    cal = capture.root / "calibration"
+    specs = [capture.thermal] + ([capture.visible] if capture.visible else [])
+    out: dict[str, CameraCalibration] = {}
+    for spec in specs:
+        if spec.calibration_board is None:
+            raise SceneError(
+                capture.root / "capture.json", f"{spec.name}.calibration_board is not given"
+            )
+        files = list_images(cal / spec.name)
+        if not files:
+            raise SceneError(cal / spec.name, "no calibration images")
+        out[spec.name] = calibrate_intrinsics(_read_set(spec, files), spec.calibration_board)
+    stereo = None
+    if capture.visible is not None:
+        vis_files = list_images(cal / "stereo", "*_visible.*")
+        if not vis_files:
+            raise SceneError(cal / "stereo", "no stereo pairs (<k>_visible.png + <k>_thermal.tiff)")
+        pairs = []
+        for v in vis_files:
+            key = v.stem[: -len("_visible")]
+            th = list_images(cal / "stereo", f"{key}_thermal.*")
+            if not th:
+                raise SceneError(v, f"has no partner {key}_thermal.* in the same folder")
+            pairs.append(
+                (key, grey_for_detection(capture.visible, read_image(v)), read_image(th[0]))
+            )
+        if capture.stereo_board is None:
+            raise SceneError(capture.root / "capture.json", "stereo_board is not given")
+        stereo = calibrate_stereo(pairs, capture.stereo_board, out["visible"], out["thermal"])
+    return RigCalibration(out["thermal"], out.get("visible"), stereo)
+
+
+def _cam_json(c: CameraCalibration) -> dict[str, Any]:
+    return {
+        "K": c.K.tolist(),
+        "dist": c.dist.tolist(),
+        "width": c.width,
+        "height": c.height,
+        "rms_px": c.rms_px,
+        "per_image_rms_px": c.per_image_rms_px,
+        "rejected": c.rejected,
+    }
+
+
+def _cam_from(d: dict[str, Any]) -> CameraCalibration:
+    return CameraCalibration(
+        K=np.asarray(d["K"], np.float64).reshape(3, 3),
+        dist=np.asarray(d.get("dist", [0.0] * 5), np.float64).ravel(),
+        width=int(d["width"]),
+        height=int(d["height"]),
+        rms_px=float(d.get("rms_px", float("nan"))),
+        per_image_rms_px=dict(d.get("per_image_rms_px", {})),
+        rejected=list(d.get("rejected", [])),
+    )
+
+
+def calibration_to_dict(rig: RigCalibration) -> dict[str, Any]:
+    d: dict[str, Any] = {"format": CALIBRATION_FORMAT, "thermal": _cam_json(rig.thermal)}
+    if rig.visible is not None:
+        d["visible"] = _cam_json(rig.visible)
+    if rig.stereo is not None:
+        s = rig.stereo
+        d["stereo"] = {
+            "convention": "x_thermal = R_s @ x_visible + t_s",
+            "R_s": s.R_s.tolist(),
+            "t_s": s.t_s.tolist(),
+            "rms_px": s.rms_px,
+            "per_pair_rms_px": s.per_pair_rms_px,
+            "rejected": s.rejected,
+        }
+    return d
+
+
+def save_calibration(path: str | Path, rig: RigCalibration) -> None:
+    """Write ``calibration.json`` atomically (temporary file, then ``os.replace``)."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".calibration-", suffix=".json")
+    with os.fdopen(fd, "w") as f:
+        json.dump(calibration_to_dict(rig), f, indent=2)
+    os.replace(tmp, path)
+
+
+def load_calibration(path: str | Path) -> RigCalibration:
+    """Read ``calibration.json``, naming the file on any fault."""
+    path = Path(path)
+    try:
+        d = json.loads(path.read_text())
+        if d.get("format") != CALIBRATION_FORMAT:
+            raise ValueError(f"format must be {CALIBRATION_FORMAT!r}, got {d.get('format')!r}")
+        thermal = _cam_from(d["thermal"])
+        visible = _cam_from(d["visible"]) if "visible" in d else None
+        stereo = None
+        if "stereo" in d:
+            s = d["stereo"]
+            stereo = StereoCalibration(
+                R_s=np.asarray(s["R_s"], np.float64).reshape(3, 3),
+                t_s=np.asarray(s["t_s"], np.float64).reshape(3),
+                rms_px=float(s.get("rms_px", float("nan"))),
+                per_pair_rms_px=dict(s.get("per_pair_rms_px", {})),
+                rejected=list(s.get("rejected", [])),
+            )
+    except FileNotFoundError as e:
+        raise SceneError(path, "missing: run `tpmvs calibrate CAPTURE` first") from e
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise SceneError(path, f"not a valid calibration file ({e})") from e
+    return RigCalibration(thermal, visible, stereo)
