@@ -52,7 +52,9 @@ def _angle_diff_deg(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def plastic_sphere() -> tuple[Camera, dict]:
     mesh = trimesh.creation.icosphere(subdivisions=5, radius=RADIUS)
     cam = _sphere_camera()
-    out = render_visible(mesh, [cam], "plastic", spp=64, light_dir=LIGHT_DIR, progress=False)
+    out = render_visible(
+        mesh, [cam], "plastic", spp=64, light_dir=LIGHT_DIR, exposure=1.0, progress=False
+    )
     return cam, out
 
 
@@ -128,7 +130,7 @@ def test_object_window_matches_a_full_frame_render(plastic_sphere: tuple[Camera,
     cam, out = plastic_sphere
     mesh = trimesh.creation.icosphere(subdivisions=5, radius=RADIUS)
     kw = {"spp": 64, "light_dir": LIGHT_DIR, "progress": False, "seed": 7}
-    full = render_visible(mesh, [cam], "plastic", background_spp=64, **kw)
+    full = render_visible(mesh, [cam], "plastic", background_spp=64, exposure=1.0, **kw)
     m = out["masks"][0]
     a, b = out["stokes"][0][m], full["stokes"][0][m]
     assert np.corrcoef(a[:, 0], b[:, 0])[0, 1] > 0.9
@@ -145,12 +147,14 @@ def test_other_materials_render_physical_stokes(material: str) -> None:
     assert np.all(np.isfinite(s)) and s[..., 0].max() > 0
     assert np.all(s[..., 0] >= np.hypot(s[..., 1], s[..., 2]) - 1e-6)
     assert out["masks"][0].sum() > 100
+    bright = out["images"].max(-1)[out["masks"]]  # auto exposure: 1 % of the object at > 0.9
+    assert np.mean(bright > 0.9) == pytest.approx(0.01, abs=0.006)
 
 
 def test_glass_shows_the_checker_floor_through_it() -> None:
     mesh = trimesh.creation.icosphere(subdivisions=3, radius=RADIUS)
     cam = _sphere_camera(32, 24)
-    kw = {"spp": 8, "env": "constant", "progress": False}
+    kw = {"spp": 8, "env": "constant", "exposure": 1.0, "progress": False}
     with_floor = render_visible(mesh, [cam], "glass", floor=True, **kw)
     without = render_visible(mesh, [cam], "glass", floor=False, **kw)
     m = with_floor["masks"][0]

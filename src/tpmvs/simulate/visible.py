@@ -227,6 +227,7 @@ def render_visible(
     light_dir: Any = (0.5, -0.5, 0.7),
     max_depth: int | None = None,
     background_spp: int | None = None,
+    exposure: float | None = None,
     seed: int = 0,
     progress: bool = True,
 ) -> dict[str, np.ndarray]:
@@ -250,15 +251,18 @@ def render_visible(
         background_spp: samples per pixel of the pixels more than 4 pixels away from
             the object's bounding box (the object window gets ``spp``); None for
             ``max(1, spp // 8)``; ``spp`` renders every pixel alike.
+        exposure: gain applied to ``images`` and ``stokes`` (radiance relative to a
+            white sky of 1); None picks one gain for all views that puts the 99th
+            percentile of the object's pixels at 0.9 (16-bit PNG full scale is 1).
         seed: base seed; view ``i`` uses ``seed + i``.
         progress: show a progress bar over the views.
 
     Returns:
         dict with ``images`` ``(N, H, W, 4)`` float32 intensities behind ideal
-        polarizers at 0/45/90/135° (linear luminance, relative units),
-        ``stokes`` ``(N, H, W, 3)`` float32 SPEC-frame ``(s0, s1, s2)``,
-        ``masks`` ``(N, H, W)`` bool (object hit at the pixel centre) and
-        ``angles_rad`` ``(4,)``.
+        polarizers at 0/45/90/135° (linear luminance times ``exposure``),
+        ``stokes`` ``(N, H, W, 3)`` float32 SPEC-frame ``(s0, s1, s2)`` (same
+        scale), ``masks`` ``(N, H, W)`` bool (object hit at the pixel centre),
+        ``angles_rad`` ``(4,)`` and ``exposure`` (the gain used, float).
 
     Raises:
         InputError: on a bad argument. TpmvsError: if Mitsuba is missing.
@@ -289,8 +293,25 @@ def render_visible(
             s[v0 : v0 + h, u0 : u0 + w] = _render_stokes(mi, base, cam, spp, seed + i, box)
         stokes.append(mf.mitsuba_to_spec_stokes(s, cam))
     stokes = np.stack(stokes)
-    images = polarizer_images_from_stokes(stokes, ANGLES_RAD).astype(np.float32)
-    return {"images": images, "stokes": stokes, "masks": masks, "angles_rad": ANGLES_RAD.copy()}
+    images = polarizer_images_from_stokes(stokes, ANGLES_RAD)
+    gain = _auto_exposure(images, masks) if exposure is None else float(exposure)
+    if not (np.isfinite(gain) and gain > 0):
+        raise InputError("exposure", f"must be a positive gain, got {exposure}")
+    return {
+        "images": (gain * images).astype(np.float32),
+        "stokes": (gain * stokes).astype(np.float32),
+        "masks": masks,
+        "angles_rad": ANGLES_RAD.copy(),
+        "exposure": gain,
+    }
+
+
+def _auto_exposure(images: np.ndarray, masks: np.ndarray, level: float = 0.9) -> float:
+    """One gain for all views that puts the 99th percentile of the object's brightest
+    polarizer image at ``level``, as a camera set not to saturate the object would."""
+    on = images.max(-1)[masks]
+    ref = float(np.percentile(on, 99.0)) if on.size else float(images.max())
+    return level / ref if ref > 0 else 1.0
 
 
 def _object_window(mask: np.ndarray, margin: int) -> tuple[int, int, int, int] | None:
