@@ -11,7 +11,8 @@ import numpy as np
 import trimesh
 from tqdm import tqdm
 
-from tpmvs import physics
+from tpmvs import physics, polarimetry
+from tpmvs.data import write_scene
 from tpmvs.data.types import GroundTruth, Modality, Scene
 from tpmvs.errors import InputError
 from tpmvs.geometry import (
@@ -22,6 +23,7 @@ from tpmvs.geometry import (
     turntable_cameras,
 )
 from tpmvs.simulate.config import SimConfig
+from tpmvs.simulate.objects import part_ids
 from tpmvs.simulate.raycast import MeshCaster
 from tpmvs.simulate.thermal import noise_sigma, render_thermal_view
 
@@ -76,8 +78,6 @@ def _thermal_meta(config: SimConfig) -> dict:
 
 
 def _check_parts(mesh: trimesh.Trimesh, config: SimConfig) -> None:
-    from tpmvs.simulate.objects import part_ids
-
     n_parts = int(part_ids(mesh).max()) + 1
     if len(config.etas) not in (1, n_parts):
         raise InputError("eta", f"has {len(config.etas)} values but the mesh has {n_parts} parts")
@@ -186,7 +186,6 @@ def simulate_scene(
     cams = thermal_cameras(mesh, config)
     scale_mat = bounding_sphere_scale_mat(mesh.vertices)
     th = render_thermal(mesh, cams, config, progress)
-    from tpmvs import polarimetry
 
     thermal = Modality(
         name="thermal",
@@ -215,8 +214,6 @@ def simulate_scene(
         ),
     )
     if out is not None:
-        from tpmvs.data import write_scene
-
         write_scene(out, scene, gt_mesh=mesh)
         scene.gt.mesh_path = Path(out) / "gt" / "mesh.ply"
     return scene
