@@ -34,5 +34,23 @@ def run(args: argparse.Namespace) -> int:
     if errors:
         print(f"{args.scene}: INVALID, {len(errors)} error(s), {n_warn} warning(s)")
         return 1
-    print(f"{args.scene}: OK ({n_warn} warning(s))")
+    print(f"{args.scene}: OK{_summary(args.scene)} ({n_warn} warning(s))")
     return 0
+
+
+KIND = "polarizer_angles"  # the default kind of scene.json
+
+
+def _summary(scene: Path) -> str:
+    """``", thermal: 24 views 320x256 polarizer_angles"`` from scene.json, if any."""
+    import json
+
+    try:
+        mods = json.loads((scene / "scene.json").read_text())["modalities"]
+        parts = [
+            f"{n}: {m['views']} views {m['width']}x{m['height']} {m.get('kind', KIND)}"
+            for n, m in mods.items()
+        ]
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return ""
+    return ", " + "; ".join(parts)
