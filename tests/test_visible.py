@@ -163,6 +163,23 @@ def test_glass_shows_the_checker_floor_through_it() -> None:
     assert np.std(s_floor) > 3 * np.std(s_none)
 
 
+def test_gradient_sky_is_bright_towards_world_up() -> None:
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=0.01)
+    K = np.array([[8.0, 0, 7.5], [0, 8.0, 5.5], [0, 0, 1]])  # 90° field of view
+    cams = []
+    for z in (1.0, -1.0):  # look at the zenith, then at the nadir, from beside the object
+        R, t = look_at([1.0, 0, 0], [1.0, 0, z], up=(0, 1, 0))
+        cams.append(Camera(K=K, R=R, t=t, width=16, height=12))
+    out = render_visible(
+        mesh, cams, env="gradient", spp=16, exposure=1.0, progress=False, light_dir=(0, 0, -1)
+    )
+    s0 = out["stokes"][..., 0]
+    # sky radiance 0.05 + 0.95 sin(elevation): about 0.8 on average over the upward
+    # 90° cone, 0.05 everywhere below the horizon.
+    assert 0.6 < s0[0].mean() < 1.0
+    np.testing.assert_allclose(s0[1], 0.05, rtol=0.1)
+
+
 def test_visible_cameras_rigid_offset() -> None:
     K = np.array([[1250.0, 0, 159.5], [0, 1250.0, 127.5], [0, 0, 1]])
     R, t = look_at([0.3, -1.2, 0.4], [0, 0, 0])

@@ -1,4 +1,5 @@
-"""The two places where Mitsuba 3 and SPEC §1 disagree: the camera and the Stokes frame.
+"""Mitsuba 3 glue for the visible renderer: the camera and Stokes-frame conventions
+(the two places where Mitsuba and SPEC §1 disagree), and the scene (materials, lights).
 
 **Camera.** A Mitsuba ``perspective`` sensor looks along its local +z with +y up
 and +x to the *left*; an OpenCV camera (SPEC §1) looks along +z with +x right and
@@ -38,6 +39,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import trimesh
 
 from tpmvs.errors import InputError, TpmvsError
 from tpmvs.geometry import Camera, pixel_grid
@@ -176,3 +178,109 @@ def mitsuba_to_spec_stokes(stokes_mi: np.ndarray, camera: Camera) -> np.ndarray:
     s1, s2 = s[..., 1], s[..., 2]
     out = np.stack([s[..., 0], s1 * c + s2 * sn, s1 * sn - s2 * c], axis=-1)
     return out.astype(np.float32)
+
+
+#: Mitsuba BSDFs. ``pplastic`` (Baek et al. 2018) polarises its diffuse lobe by the
+#: refraction out of the surface, as real dielectrics do; Mitsuba's ``roughplastic``
+#: would depolarise it and lose the AoLP = φ signal of the MVAS baseline.
+MATERIALS: dict[str, dict] = {
+    "plastic": {
+        "type": "pplastic",
+        "diffuse_reflectance": {"type": "rgb", "value": [0.35, 0.35, 0.35]},
+        "alpha": 0.15,
+        "distribution": "ggx",
+        "int_ior": 1.5,
+    },
+    "ceramic": {
+        "type": "pplastic",
+        "diffuse_reflectance": {"type": "rgb", "value": [0.8, 0.8, 0.8]},
+        "alpha": 0.04,
+        "distribution": "ggx",
+        "int_ior": 1.5,
+    },
+    "glass": {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0},
+    "conductor": {"type": "roughconductor", "material": "Al", "alpha": 0.1, "distribution": "ggx"},
+}
+
+ENVS = ("window", "constant", "gradient")
+
+_AMBIENT = {"window": 0.15, "constant": 1.0}
+_WINDOW_RADIANCE = 12.0  # the window's radiance relative to a white ambient of 1
+
+
+def _rgb(value: float) -> dict:
+    return {"type": "rgb", "value": [float(value)] * 3}
+
+
+def mitsuba_mesh(mesh: trimesh.Trimesh, bsdf: dict) -> Any:
+    """A Mitsuba ``Mesh`` of ``mesh`` with its smooth (area-weighted) vertex normals."""
+    mi = require_mitsuba()
+    props = mi.Properties()
+    props["bsdf"] = mi.load_dict(bsdf)
+    m = mi.Mesh("object", len(mesh.vertices), len(mesh.faces), props, has_vertex_normals=True)
+    params = mi.traverse(m)
+    params["vertex_positions"] = np.asarray(mesh.vertices, dtype=np.float32).ravel()
+    params["faces"] = np.asarray(mesh.faces, dtype=np.uint32).ravel()
+    params["vertex_normals"] = np.asarray(mesh.vertex_normals, dtype=np.float32).ravel()
+    params.update()
+    return m
+
+
+def _gradient_envmap(mi: Any) -> dict:
+    """Sky from 1.0 at the zenith to 0.05 below the horizon, world +z up."""
+    elevation = np.linspace(np.pi / 2, -np.pi / 2, 64)
+    value = 0.05 + 0.95 * np.clip(np.sin(elevation), 0.0, None)
+    img = np.repeat(np.repeat(value[:, None, None], 128, axis=1), 3, axis=2).astype(np.float32)
+    # Mitsuba's envmap has +y up; rotate it to world +z.
+    to_world = mi.ScalarTransform4f().rotate([1.0, 0.0, 0.0], 90.0)
+    return {"type": "envmap", "bitmap": mi.Bitmap(img), "to_world": to_world}
+
+
+def scene_dict(
+    mesh: trimesh.Trimesh, material: str, env: str, floor: bool, light_dir: Any, max_depth: int
+) -> dict:
+    """Mitsuba scene (without sensor): object, lights, optional floor, Stokes integrator.
+
+    The lights are fixed in the world and sized from the object's bounding sphere
+    (centre ``c``, radius ``r``): the window is a square of side ``2r`` at
+    ``c + 4r · light_dir`` facing ``c``.
+    """
+    mi = require_mitsuba()
+    ldir = np.asarray(light_dir, dtype=np.float64).reshape(-1)
+    if ldir.shape != (3,) or not np.all(np.isfinite(ldir)) or np.linalg.norm(ldir) == 0:
+        raise InputError("light_dir", f"must be a finite non-zero (3,) vector, got {light_dir}")
+    ldir = ldir / np.linalg.norm(ldir)
+    lo, hi = mesh.bounds
+    c = 0.5 * (lo + hi)
+    r = float(np.linalg.norm(hi - lo) / 2)
+    up = [0.0, 0.0, 1.0] if abs(ldir[2]) < 0.99 else [0.0, 1.0, 0.0]
+    d = {
+        "type": "scene",
+        "integrator": {"type": "stokes", "nested": {"type": "path", "max_depth": int(max_depth)}},
+        "object": mitsuba_mesh(mesh, MATERIALS[material]),
+    }
+    if env == "gradient":
+        d["sky"] = _gradient_envmap(mi)
+    else:
+        d["ambient"] = {"type": "constant", "radiance": _rgb(_AMBIENT[env])}
+    if env != "constant":
+        d["window"] = {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f()
+            .look_at(origin=(c + 4 * r * ldir).tolist(), target=c.tolist(), up=up)
+            .scale([r, r, 1.0]),
+            "emitter": {"type": "area", "radiance": _rgb(_WINDOW_RADIANCE)},
+        }
+    if floor:
+        checker = {
+            "type": "checkerboard",
+            "color0": _rgb(0.1),
+            "color1": _rgb(0.7),
+            "to_uv": mi.ScalarTransform4f().scale([6.0, 6.0, 1.0]),
+        }
+        d["floor"] = {
+            "type": "rectangle",
+            "to_world": mi.ScalarTransform4f().translate([c[0], c[1], lo[2]]).scale([6 * r] * 3),
+            "bsdf": {"type": "diffuse", "reflectance": checker},
+        }
+    return d

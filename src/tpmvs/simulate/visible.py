@@ -40,111 +40,6 @@ ANGLES_RAD = np.deg2rad([0.0, 45.0, 90.0, 135.0])
 # Linear-sRGB luminance: the BFS-U3-51S5P is monochrome.
 _LUMA = np.array([0.2126, 0.7152, 0.0722])
 
-#: Mitsuba BSDFs. ``pplastic`` (Baek et al. 2018) polarises its diffuse lobe by the
-#: refraction out of the surface, as real dielectrics do; Mitsuba's ``roughplastic``
-#: would depolarise it and lose the AoLP = φ signal of the MVAS baseline.
-MATERIALS: dict[str, dict] = {
-    "plastic": {
-        "type": "pplastic",
-        "diffuse_reflectance": {"type": "rgb", "value": [0.35, 0.35, 0.35]},
-        "alpha": 0.15,
-        "distribution": "ggx",
-        "int_ior": 1.5,
-    },
-    "ceramic": {
-        "type": "pplastic",
-        "diffuse_reflectance": {"type": "rgb", "value": [0.8, 0.8, 0.8]},
-        "alpha": 0.04,
-        "distribution": "ggx",
-        "int_ior": 1.5,
-    },
-    "glass": {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0},
-    "conductor": {"type": "roughconductor", "material": "Al", "alpha": 0.1, "distribution": "ggx"},
-}
-
-ENVS = ("window", "constant", "gradient")
-
-_AMBIENT = {"window": 0.15, "constant": 1.0}
-_WINDOW_RADIANCE = 12.0  # the window's radiance relative to a white ambient of 1
-
-
-def _rgb(value: float) -> dict:
-    return {"type": "rgb", "value": [float(value)] * 3}
-
-
-def mitsuba_mesh(mesh: trimesh.Trimesh, bsdf: dict) -> Any:
-    """A Mitsuba ``Mesh`` of ``mesh`` with its smooth (area-weighted) vertex normals."""
-    mi = mf.require_mitsuba()
-    props = mi.Properties()
-    props["bsdf"] = mi.load_dict(bsdf)
-    m = mi.Mesh("object", len(mesh.vertices), len(mesh.faces), props, has_vertex_normals=True)
-    params = mi.traverse(m)
-    params["vertex_positions"] = np.asarray(mesh.vertices, dtype=np.float32).ravel()
-    params["faces"] = np.asarray(mesh.faces, dtype=np.uint32).ravel()
-    params["vertex_normals"] = np.asarray(mesh.vertex_normals, dtype=np.float32).ravel()
-    params.update()
-    return m
-
-
-def _gradient_envmap(mi: Any) -> dict:
-    """Sky from 1.0 at the zenith to 0.05 below the horizon, world +z up."""
-    elevation = np.linspace(np.pi / 2, -np.pi / 2, 64)
-    value = 0.05 + 0.95 * np.clip(np.sin(elevation), 0.0, None)
-    img = np.repeat(np.repeat(value[:, None, None], 128, axis=1), 3, axis=2).astype(np.float32)
-    # Mitsuba's envmap has +y up; rotate it to world +z.
-    to_world = mi.ScalarTransform4f().rotate([1.0, 0.0, 0.0], 90.0)
-    return {"type": "envmap", "bitmap": mi.Bitmap(img), "to_world": to_world}
-
-
-def scene_dict(
-    mesh: trimesh.Trimesh, material: str, env: str, floor: bool, light_dir: Any, max_depth: int
-) -> dict:
-    """Mitsuba scene (without sensor): object, lights, optional floor, Stokes integrator.
-
-    The lights are fixed in the world and sized from the object's bounding sphere
-    (centre ``c``, radius ``r``): the window is a square of side ``2r`` at
-    ``c + 4r · light_dir`` facing ``c``.
-    """
-    mi = mf.require_mitsuba()
-    ldir = np.asarray(light_dir, dtype=np.float64).reshape(-1)
-    if ldir.shape != (3,) or not np.all(np.isfinite(ldir)) or np.linalg.norm(ldir) == 0:
-        raise InputError("light_dir", f"must be a finite non-zero (3,) vector, got {light_dir}")
-    ldir = ldir / np.linalg.norm(ldir)
-    lo, hi = mesh.bounds
-    c = 0.5 * (lo + hi)
-    r = float(np.linalg.norm(hi - lo) / 2)
-    up = [0.0, 0.0, 1.0] if abs(ldir[2]) < 0.99 else [0.0, 1.0, 0.0]
-    d = {
-        "type": "scene",
-        "integrator": {"type": "stokes", "nested": {"type": "path", "max_depth": int(max_depth)}},
-        "object": mitsuba_mesh(mesh, MATERIALS[material]),
-    }
-    if env == "gradient":
-        d["sky"] = _gradient_envmap(mi)
-    else:
-        d["ambient"] = {"type": "constant", "radiance": _rgb(_AMBIENT[env])}
-    if env != "constant":
-        d["window"] = {
-            "type": "rectangle",
-            "to_world": mi.ScalarTransform4f()
-            .look_at(origin=(c + 4 * r * ldir).tolist(), target=c.tolist(), up=up)
-            .scale([r, r, 1.0]),
-            "emitter": {"type": "area", "radiance": _rgb(_WINDOW_RADIANCE)},
-        }
-    if floor:
-        checker = {
-            "type": "checkerboard",
-            "color0": _rgb(0.1),
-            "color1": _rgb(0.7),
-            "to_uv": mi.ScalarTransform4f().scale([6.0, 6.0, 1.0]),
-        }
-        d["floor"] = {
-            "type": "rectangle",
-            "to_world": mi.ScalarTransform4f().translate([c[0], c[1], lo[2]]).scale([6 * r] * 3),
-            "bsdf": {"type": "diffuse", "reflectance": checker},
-        }
-    return d
-
 
 def visible_cameras(
     thermal_cameras: list[Camera],
@@ -236,7 +131,7 @@ def render_visible(
     Args:
         mesh: the object in world units (scene units), rendered with smooth normals.
         cameras: the views (OpenCV, SPEC §1), square pixels, one image size.
-        material: one of :data:`MATERIALS`:
+        material: one of :data:`~tpmvs.simulate.mitsuba_frame.MATERIALS`:
             ``"plastic"`` (rough polarised plastic, Baek et al.), ``"ceramic"``
             (glossy white), ``"glass"`` (smooth dielectric, η = 1.5) or
             ``"conductor"`` (rough aluminium).
@@ -268,10 +163,10 @@ def render_visible(
         InputError: on a bad argument. TpmvsError: if Mitsuba is missing.
     """
     _check_inputs(mesh, cameras, spp)
-    if material not in MATERIALS:
-        raise InputError("material", f"must be one of {sorted(MATERIALS)}, got {material!r}")
-    if env not in ENVS:
-        raise InputError("env", f"must be one of {sorted(ENVS)}, got {env!r}")
+    if material not in mf.MATERIALS:
+        raise InputError("material", f"must be one of {sorted(mf.MATERIALS)}, got {material!r}")
+    if env not in mf.ENVS:
+        raise InputError("env", f"must be one of {sorted(mf.ENVS)}, got {env!r}")
     mi = mf.require_mitsuba()
     from tpmvs.polarimetry import polarizer_images_from_stokes
 
@@ -280,7 +175,7 @@ def render_visible(
     bg_spp = max(1, spp // 8) if background_spp is None else int(background_spp)
     if not 1 <= bg_spp <= spp:
         raise InputError("background_spp", f"must be in [1, spp={spp}], got {background_spp}")
-    base = scene_dict(mesh, material, env, floor, light_dir, depth)
+    base = mf.scene_dict(mesh, material, env, floor, light_dir, depth)
     masks = object_masks(mesh, cameras)
     stokes = []
     for i, cam in enumerate(tqdm(cameras, desc="visible views", disable=not progress)):
