@@ -240,3 +240,27 @@ def test_same_seed_same_images_other_seed_other_noise(sphere):
     np.testing.assert_array_equal(a["images"], b["images"])
     assert not np.array_equal(a["images"], c["images"])
     assert not np.array_equal(a["images"][0], a["images"][1])  # views draw their own noise
+
+
+def test_drawn_hot_source_occludes_the_object_and_shows_its_radiance(sphere):
+    cfg = dataclasses.replace(EXACT, n_views=1)
+    cams, plain = render(sphere, cfg)
+    cam = cams[0]
+    c = 0.5 * (sphere.bounds[0] + sphere.bounds[1])
+    src = HotSource(
+        tuple(c + 0.3 * (cam.center - c) / np.linalg.norm(cam.center - c) + 0.035 * cam.R[0]),
+        0.01,
+        350.0,
+    )
+    _, hot = render(sphere, dataclasses.replace(cfg, hot_sources=(src,)))
+    o, d = pixel_rays(pixel_grid(cam.width, cam.height), cam.K, cam.R, cam.t)
+    oc = o - np.asarray(src.center_m)
+    b = (oc * d).sum(-1)
+    front = b**2 - ((oc * oc).sum(-1) - src.radius_m**2) > 0
+    assert 5 < (front & plain["masks"][0]).sum() and (front & ~plain["masks"][0]).sum() > 5
+    np.testing.assert_array_equal(hot["masks"][0], plain["masks"][0] & ~front)
+    np.testing.assert_allclose(hot["images"][0][front], physics.band_radiance(350.0) / 2, rtol=1e-6)
+    assert np.isnan(hot["normals"][0][front]).all()
+    hidden = dataclasses.replace(src, drawn=False)
+    _, undrawn = render(sphere, dataclasses.replace(cfg, hot_sources=(hidden,)))
+    np.testing.assert_array_equal(undrawn["masks"][0], plain["masks"][0])

@@ -41,8 +41,8 @@ class Sensor:
 
 @dataclass(frozen=True)
 class HotSource:
-    """A hot sphere (a lamp, a radiator, a hot mug beside the object), seen by the object
-    only through specular reflection; it is not drawn in the images themselves."""
+    """A hot sphere (a lamp, a radiator, a warm mug beside the object): a blackbody that
+    the object reflects specularly and that the camera sees where it is in view."""
 
     center_m: tuple[float, float, float]
     """Centre in world coordinates (metres, z up, the object stands on z = 0)."""
@@ -50,6 +50,8 @@ class HotSource:
     """Radius in metres."""
     t_K: float
     """Blackbody temperature in kelvin."""
+    drawn: bool = True
+    """Also draw it in the images (unpolarized, emissivity 1); it is never in the masks."""
 
 
 def hot_point_source(size_m: float, t_K: float = 373.15) -> HotSource:

@@ -14,7 +14,9 @@ The radiometric model per object pixel (plane-of-incidence frame, first axis = p
   diffuse reflection, no polarization of the incident light;
 * rotation into the image frame by the normal's azimuth φ, so emission has AoLP = φ.
 
-Background pixels see the environment directly: unpolarized ``B(t_env_K)``.
+Background pixels see the environment directly: unpolarized ``B(t_env_K)``, or a
+drawn hot source's ``B(t_K)`` where the pixel's ray meets it before the object
+(such pixels are not in the mask).
 Temporal noise is Gaussian, the same σ for every pixel of every polarizer image:
 ``σ = NETD · dB/dT(t_env_K) / sqrt(n_average)`` (a microbolometer's noise does not
 depend on the signal; NETD is quoted for a scene at ambient temperature).
@@ -152,6 +154,14 @@ def render_thermal_view(
     env = physics.band_radiance(config.t_env_K, *config.band_m)
     stokes = np.zeros((h * w, 3))
     stokes[:, 0] = env
+    depth = np.where(hits.hit, np.linalg.norm(hits.points - origins, axis=1), np.inf)
+    for src in (s for s in config.hot_sources if s.drawn):
+        t = _sphere_hit_distance(origins, dirs, src)
+        front = t < depth
+        stokes[front, 0] = physics.band_radiance(src.t_K, *config.band_m)
+        depth[front] = t[front]
+        hits.hit[front] = False
+        hits.normals[front] = np.nan
     if hits.hit.any():
         m = hits.hit
         on = Hits(*(getattr(hits, f.name)[m] for f in fields(Hits)))
