@@ -21,7 +21,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "uniform environment, temporal noise from the NETD. Writes a tpmvs-scene/1 "
             "folder with cameras, images, masks and ground truth (gt/mesh.ply, normals)."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
         "mesh",
@@ -32,11 +31,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "out", metavar="OUT", help="scene folder to write (an existing scene is replaced)"
     )
     g = p.add_argument_group("object and cameras")
-    g.add_argument("--size", type=float, default=0.15, help="object bounding-box diagonal, metres")
-    g.add_argument("--up", choices=("y", "z"), default="y", help="up axis of a mesh file")
-    g.add_argument("--views", type=int, default=DEFAULTS.n_views, help="turntable views")
     g.add_argument(
-        "--elevation", type=float, default=DEFAULTS.elevation_deg, help="camera elevation, degrees"
+        "--size",
+        type=float,
+        default=0.15,
+        help="object bounding-box diagonal, metres (default: %(default)s)",
+    )
+    g.add_argument(
+        "--up",
+        choices=("y", "z"),
+        default="y",
+        help="up axis of a mesh file (default: %(default)s)",
+    )
+    g.add_argument(
+        "--views", type=int, default=DEFAULTS.n_views, help="turntable views (default: %(default)s)"
+    )
+    g.add_argument(
+        "--elevation",
+        type=float,
+        default=DEFAULTS.elevation_deg,
+        help="camera elevation, degrees (default: %(default)s)",
     )
     g.add_argument(
         "--distance",
@@ -54,33 +68,47 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     g = p.add_argument_group("thermal physics")
     g.add_argument(
-        "--t-object", type=float, default=DEFAULTS.t_object_K, help="object temperature, K"
+        "--t-object",
+        type=float,
+        default=DEFAULTS.t_object_K,
+        help="object temperature, K (default: %(default)s)",
     )
     g.add_argument(
-        "--t-env", type=float, default=DEFAULTS.t_env_K, help="environment temperature, K"
+        "--t-env",
+        type=float,
+        default=DEFAULTS.t_env_K,
+        help="environment temperature, K (default: %(default)s)",
     )
     g.add_argument(
         "--eta",
         type=float,
         nargs="+",
         default=[1.5],
-        help="LWIR refractive index, one value or one per part (the tumbler has body, lid)",
+        help="LWIR refractive index: one value, or one per part (tumbler: body lid); default 1.5",
     )
     g.add_argument(
         "--hot-point",
         action="store_true",
-        help="add a small 373 K source above the object, seen in specular reflection",
+        help="add a small 373 K source above the object (a lamp), reflected by it",
     )
     g.add_argument(
         "--hot-neighbour",
         action="store_true",
-        help="add a large 333 K object beside the target, seen in specular reflection",
+        help="add a 333 K sphere beside the object, reflected by it and seen (not masked)",
     )
     g = p.add_argument_group("camera and noise")
     g.add_argument(
-        "--netd", type=float, default=DEFAULTS.netd_K, help="NETD per frame, K (0: none)"
+        "--netd",
+        type=float,
+        default=DEFAULTS.netd_K,
+        help="NETD per frame, K (0: none) (default: %(default)s)",
     )
-    g.add_argument("--average", type=int, default=1, help="frames averaged per polarizer angle")
+    g.add_argument(
+        "--average",
+        type=int,
+        default=1,
+        help="frames averaged per polarizer angle (default: %(default)s)",
+    )
     g.add_argument(
         "--extinction",
         type=float,
@@ -88,17 +116,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="polarizer extinction ratio (default: ideal polarizer)",
     )
     g.add_argument("--counts", action="store_true", help="write 14-bit counts instead of float32")
-    g.add_argument("--seed", type=int, default=0, help="noise seed (same seed, same scene)")
+    g.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="noise seed (same seed, same scene) (default: %(default)s)",
+    )
     g = p.add_argument_group("visible (needs mitsuba)")
     g.add_argument("--visible", action="store_true", help="also render visible polarization views")
     g.add_argument(
         "--material",
         default=DEFAULTS.material,
         choices=("plastic", "glass", "conductor", "ceramic"),
-        help="visible material",
+        help="visible material (default: %(default)s)",
     )
     g.add_argument(
-        "--spp", type=int, default=DEFAULTS.visible_spp, help="visible samples per pixel"
+        "--spp",
+        type=int,
+        default=DEFAULTS.visible_spp,
+        help="visible samples per pixel (default: %(default)s)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
