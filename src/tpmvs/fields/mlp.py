@@ -49,11 +49,29 @@ class MLPSDF(SDFField):
                 out_dim = dims[layer + 1] - d_in  # the skip concatenation restores the width
             lin = nn.Linear(dims[layer], out_dim)
             _geometric_init(lin, layer, len(dims) - 1, dims, cfg, d_in)
-            if cfg.weight_norm:
-                lin = nn.utils.parametrizations.weight_norm(lin)
             layers.append(lin)
         self.layers = nn.ModuleList(layers)
         self.act = nn.Softplus(beta=cfg.softplus_beta)
+        self._calibrate(cfg.init_radius)
+        if cfg.weight_norm:
+            for i, lin in enumerate(self.layers):
+                self.layers[i] = nn.utils.parametrizations.weight_norm(lin)
+
+    def _calibrate(self, radius: float) -> None:
+        """Shift and scale the output so that the sphere of ``radius`` is the zero set
+        and ``‖∇f‖ = 1`` there on average.
+
+        The SAL/IDR initialisation is exact only for wide ReLU networks; narrow
+        ones (CPU presets) drift by tenths of a unit without this correction.
+        """
+        gen = torch.Generator().manual_seed(0)
+        x = torch.nn.functional.normalize(torch.randn(2048, 3, generator=gen), dim=1) * radius
+        f, g = self.sdf_and_gradient(x, create_graph=False)
+        m, gbar = float(f.mean()), float(g.norm(dim=1).mean())
+        last = self.layers[-1]
+        with torch.no_grad():
+            last.weight[0] /= gbar
+            last.bias[0] = (last.bias[0] - m) / gbar
 
     def sdf_and_feature(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """See :meth:`SDFField.sdf_and_feature`; ``x`` ``(N, 3)`` normalised."""

@@ -64,6 +64,10 @@ class TrainConfig:
     """Cap on α."""
     visibility: str = "trace"
     """``trace`` (march towards each camera) or ``depth`` (``tpmvs.render.depth_visibility``)."""
+    depth_every: int = 50
+    """``visibility="depth"``: iterations between depth-map refreshes."""
+    depth_factor: int = 2
+    """``visibility="depth"``: depth-map downsampling relative to the images."""
     tsc_weighting: str = "none"
     """``none`` or ``reliability`` (``tpmvs.recon.reliability.aolp_reliability`` weights)."""
     reliability_noise: float | None = None
@@ -82,6 +86,8 @@ class TrainConfig:
     """Random seed (parameters, pixel sampling, Eikonal points)."""
     device: str = "auto"
     """``auto``, ``cpu``, ``cuda`` or any torch device string."""
+    cpu_threads: int | None = None
+    """Torch CPU threads (None: torch's default; 1 is fastest on a busy shared CPU)."""
     checkpoint_minutes: float = 5.0
     """Wall minutes between checkpoints (also written at the end and on Ctrl-C)."""
     max_minutes: float | None = None
@@ -128,7 +134,7 @@ def _build(cls, d: dict[str, Any], where: str):
 
 
 _SMALL = TrainConfig(
-    field=FieldConfig(width=128, n_freqs=6),
+    field=FieldConfig(width=64, n_freqs=6),
     epochs=30,
     steps_per_epoch=20,
     batch_pixels=512,
@@ -142,9 +148,34 @@ _SMALL = TrainConfig(
     mesh_resolution=128,
 )
 
+_FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
+    field=FieldConfig(
+        kind="grid",
+        init_radius=0.6,
+        grid_options={"n_levels": 5, "base_res": 16, "max_res": 128, "hidden": 64, "c2f_every": 60},
+    ),
+    epochs=40,
+    steps_per_epoch=20,
+    batch_pixels=2048,
+    pixel_sampling="mask",
+    mask_fraction=0.75,
+    lr=5e-3,
+    lr_final_factor=0.1,
+    silhouette_every=8,
+    alpha_every=8,
+    eikonal_points=1024,
+    visibility="depth",
+    depth_every=25,
+    tsc_weighting="reliability",
+    trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
+    vis=VisibilityConfig(n_steps=16),
+    mesh_resolution=256,
+    max_minutes=9.0,
+)
+
 PRESETS: dict[str, TrainConfig] = {
     "small": _SMALL,
-    "fast": copy.deepcopy(_SMALL),
+    "fast": _FAST,
     "paper": TrainConfig(mesh_resolution=512),
 }
 """Named presets; :func:`preset` returns a private copy."""

@@ -110,8 +110,9 @@ class TSCMethod(Method):
         if config.tsc_weighting == "reliability":
             self.weights = reliability_maps(modality, views, config.reliability_noise)
         elif config.tsc_weighting != "none":
-            raise InputError("tsc_weighting", f"use 'none' or 'reliability', got "
-                             f"{config.tsc_weighting!r}")  # fmt: skip
+            raise InputError(
+                "tsc_weighting", f"use 'none' or 'reliability', got {config.tsc_weighting!r}"
+            )
 
     def observed_aolp(self, surface: Surface) -> torch.Tensor:
         """``(M, V)`` AoLP at the projection of every surface point in every view."""
@@ -127,16 +128,26 @@ class TSCMethod(Method):
 
 
 def reliability_maps(modality, views: ViewSet, noise: float | None) -> torch.Tensor:
-    """``(V, H, W)`` TSC weights from ``tpmvs.recon.reliability.aolp_reliability``."""
-    from tpmvs.recon.reliability import aolp_reliability
+    """``(V, H, W)`` TSC weights from ``tpmvs.recon.reliability.aolp_reliability``.
+
+    ``noise`` is the std of ``s1``/``s2``; None estimates it from the misfit of
+    the Stokes model of the polarizer images (needs 4 or more angles).
+    """
+    from tpmvs.recon import reliability as rel
 
     if modality.stokes is None:
         raise InputError("tsc_weighting", "'reliability' needs Stokes images in the scene")
+    if noise is None:
+        if modality.images is None or modality.angles_rad is None or len(modality.angles_rad) < 4:
+            raise InputError(
+                "reliability_noise",
+                "give it: the scene has no images at 4+ "
+                "polarizer angles to estimate the noise from",
+            )
+        sigma_i = rel.estimate_image_noise(modality.images, modality.angles_rad, modality.masks)
+        noise = rel.stokes_noise_std(sigma_i, modality.angles_rad)[1]
     st = torch.as_tensor(modality.stokes, device=views.K.device, dtype=views.K.dtype)
-    s0 = st[..., 0]
-    dolp = torch.where(s0 > 0, st[..., 1:].norm(dim=-1) / s0.clamp_min(1e-30), 0.0)
-    w = aolp_reliability(dolp, s0, noise)
-    return torch.as_tensor(w, device=views.K.device, dtype=views.K.dtype)
+    return rel.aolp_reliability(st, float(noise)).to(views.K.dtype)
 
 
 METHODS: dict[str, type[Method]] = {"tpmvs": TSCMethod}

@@ -43,13 +43,17 @@ def render_normal_maps(
     """
     H, W = views.height, views.width
     device = views.K.device
-    v, u = torch.meshgrid(torch.arange(H, device=device), torch.arange(W, device=device),
-                          indexing="ij")  # fmt: skip
+    v, u = torch.meshgrid(
+        torch.arange(H, device=device), torch.arange(W, device=device), indexing="ij"
+    )
     uv = torch.stack([u, v], -1).reshape(-1, 2).to(views.K.dtype)
     out = np.full((views.n_views, H, W, 3), np.nan, dtype=np.float32)
     for i in tqdm(range(views.n_views), desc="normal maps", disable=not progress, leave=False):
-        sel = views.masks[i].reshape(-1) if only_mask else torch.ones(H * W, dtype=torch.bool,
-                                                                     device=device)  # fmt: skip
+        sel = (
+            views.masks[i].reshape(-1)
+            if only_mask
+            else torch.ones(H * W, dtype=torch.bool, device=device)
+        )
         idx = sel.nonzero().squeeze(1)
         o, d = views.rays(torch.full_like(idx, i), uv[idx])
         hits = trace_rays(field, o, d, trace, min_for_misses=False)

@@ -30,11 +30,12 @@ def differentiable_surface_points(
         ``(M, 3)`` points equal to ``x0`` whose gradient w.r.t. the field
         parameters follows the formula above.
     """
-    x0 = x0.detach()
-    _, g0 = field.sdf_and_gradient(x0, create_graph=False)
-    dot = (g0 * v).sum(-1).detach()
-    sign = torch.where(dot < 0, -1.0, 1.0).to(dot)
-    dot = sign * dot.abs().clamp_min(min_cos)
     with torch.enable_grad():
+        x0 = x0.detach().requires_grad_(True)
         f = field.sdf(x0)
+        (g0,) = torch.autograd.grad(f, x0, torch.ones_like(f), retain_graph=True)
+        dot = (g0 * v).sum(-1).detach()
+        sign = torch.where(dot < 0, -1.0, 1.0).to(dot)
+        dot = sign * dot.abs().clamp_min(min_cos)
+        x0 = x0.detach()
         return x0 - v.detach() * ((f - f.detach()) / dot)[:, None]

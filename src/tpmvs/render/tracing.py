@@ -1,10 +1,11 @@
 """IDR-style ray casting of an SDF inside the unit sphere (no gradients).
 
 Sphere tracing from where the ray enters the unit sphere; rays that overshoot
-(negative SDF), stall or run out of steps are resolved by uniform sampling up
-to the sphere exit followed by secant refinement of the first sign change.
-Rays that hit nothing (and any ray asked for) also get the point of minimum
-SDF along their chord, the ``f*`` of the silhouette loss.
+(negative SDF) or run out of steps are resolved by uniform sampling up to the
+sphere exit followed by secant refinement of the first sign change. Rays that
+hit nothing get the point of minimum SDF met along the way (tracing positions
+and samples), the ``f*`` of the silhouette loss; hits that need one (pixels
+outside the mask) get a uniform search of their whole chord.
 """
 
 from __future__ import annotations
@@ -40,9 +41,9 @@ class RayHits:
         hit: ``(B,)`` bool, the ray meets the zero level set inside the unit sphere.
         t: ``(B,)`` distance to the hit (unspecified where not hit).
         points: ``(B, 3)`` hit points (unspecified where not hit).
-        min_points: ``(B, 3)`` point of minimum SDF along the chord, valid where
-            ``need_min`` was True (closest approach to the origin for rays that
-            miss the sphere).
+        min_points: ``(B, 3)`` point of minimum SDF along the ray: for misses
+            (closest approach to the origin for rays that miss the sphere) and
+            for hits where ``need_min`` was True; unspecified for other hits.
     """
 
     hit: torch.Tensor
@@ -90,9 +91,10 @@ def trace_rays(
         o: ``(B, 3)`` ray origins (normalised; usually outside the unit sphere).
         d: ``(B, 3)`` unit directions.
         cfg: :class:`TraceConfig`.
-        need_min: ``(B,)`` bool, rays that need the min-SDF point (besides the
-            rays that do not hit, when ``min_for_misses``).
-        min_for_misses: also compute the min-SDF point of every ray that misses.
+        need_min: ``(B,)`` bool, hits that also need the min-SDF point (a
+            uniform search of their chord; misses always get theirs, for free).
+        min_for_misses: accepted for callers that do not need the misses'
+            min-SDF points; they cost nothing extra, so it changes nothing.
 
     Returns:
         :class:`RayHits`.
@@ -102,6 +104,10 @@ def trace_rays(
     t_near, t_far, inside, t_close = sphere_chord(o, d)
     t = t_near.clone()
     t_lo = t_near.clone()  # last position known to be outside the surface
+    # the smallest SDF met while marching: the min-SDF point of rays that miss
+    # comes for free from the tracing instead of IDR's extra dense sampling
+    f_min = torch.full((B,), float("inf"), device=o.device, dtype=o.dtype)
+    t_min = t_close.clone()
     hit = torch.zeros(B, dtype=torch.bool, device=o.device)
     unresolved = torch.zeros_like(hit)
     active = inside.clone()
@@ -110,30 +116,34 @@ def trace_rays(
         if idx.numel() == 0:
             break
         f = eval_sdf(field, o[idx] + t[idx, None] * d[idx], cfg.chunk)
+        better = f < f_min[idx]
+        f_min[idx[better]], t_min[idx[better]] = f[better], t[idx[better]]
         conv = f.abs() < cfg.eps
         hit[idx[conv]] = True
         over = (f < 0) & ~conv
         unresolved[idx[over]] = True
-        go = idx[~conv & ~over]
+        step = ~conv & ~over
+        go = idx[step]
         t_lo[go] = t[go]
-        t[go] = t[go] + f[~conv & ~over]
+        t[go] = t[go] + f[step]
         active[idx[conv | over]] = False
-        left = go[t[go] > t_far[go]]
-        active[left] = False
-        unresolved[left] = True  # re-check the last stretch by sampling
+        active[go[t[go] > t_far[go]]] = False
     unresolved |= active
     unresolved &= ~hit
     idx = unresolved.nonzero().squeeze(1)
     if idx.numel():
-        ts, found = _sample_and_refine(field, o[idx], d[idx], t_lo[idx], t_far[idx], cfg)
+        ts, found, ts_min, fs_min = _sample_and_refine(
+            field, o[idx], d[idx], t_lo[idx], t_far[idx], cfg
+        )
         t[idx] = ts
         hit[idx] = found
+        better = fs_min < f_min[idx]
+        t_min[idx[better]] = ts_min[better]
     points = o + t[:, None] * d
     need_min = torch.zeros_like(hit) if need_min is None else need_min.clone()
-    if min_for_misses:
-        need_min |= ~hit
-    min_points = o + t_close[:, None] * d
-    idx = (need_min & inside).nonzero().squeeze(1)
+    min_points = o + t_min[:, None] * d
+    # hits asked for a min-SDF point need a search beyond the hit (f < 0 there)
+    idx = (need_min & hit).nonzero().squeeze(1)
     if idx.numel():
         min_points[idx] = _min_sdf_point(field, o[idx], d[idx], t_near[idx], t_far[idx], cfg)
     return RayHits(hit=hit, t=t, points=points, min_points=min_points)
@@ -164,7 +174,8 @@ def _sample_and_refine(field, o, d, t0, t1, cfg):
         tb, fb = torch.where(pos, tb, tm), torch.where(pos, fb, fm)
     t_hit = ta - fa * (tb - ta) / (fb - fa).clamp_max(-1e-12)
     t_hit = torch.where(first, ts[:, 0], t_hit)
-    return torch.where(found, t_hit, t1), found
+    jmin = torch.argmin(f, dim=1)
+    return torch.where(found, t_hit, t1), found, ts[ar, jmin], f[ar, jmin]
 
 
 def _min_sdf_point(field, o, d, t0, t1, cfg):

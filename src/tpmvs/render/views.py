@@ -73,8 +73,18 @@ class ViewSet:
             return torch.as_tensor(np.asarray(a), device=device, dtype=dtype)
 
         masks = torch.as_tensor(np.asarray(modality.masks, dtype=bool), device=device)
-        return cls(T(K), T(np.linalg.inv(K)), T(R), T(tn), T(centers), masks,
-                   modality.width, modality.height, s, c)  # fmt: skip
+        return cls(
+            T(K),
+            T(np.linalg.inv(K)),
+            T(R),
+            T(tn),
+            T(centers),
+            masks,
+            modality.width,
+            modality.height,
+            s,
+            c,
+        )
 
     @property
     def n_views(self) -> int:

@@ -1,0 +1,49 @@
+"""Deterministic pixel sampling over all views (seeded, checkpointable)."""
+
+from __future__ import annotations
+
+import torch
+
+from tpmvs.errors import InputError
+
+
+class PixelSampler:
+    """Draws ``(view, flat pixel)`` pairs from ``(V, H, W)`` masks.
+
+    Args:
+        masks: ``(V, H, W)`` bool (any device; sampling runs on the CPU).
+        mode: ``"uniform"`` over all pixels, or ``"mask"``: ``mask_fraction`` of
+            each batch from inside the masks, the rest uniform.
+        mask_fraction: see ``mode``.
+        seed: seed of the private generator (its state is checkpointed).
+    """
+
+    def __init__(self, masks: torch.Tensor, mode: str, mask_fraction: float, seed: int) -> None:
+        if mode not in ("uniform", "mask"):
+            raise InputError("pixel_sampling", f"use 'uniform' or 'mask', got {mode!r}")
+        if not 0 <= mask_fraction <= 1:
+            raise InputError("mask_fraction", f"must lie in [0, 1], got {mask_fraction}")
+        m = masks.detach().cpu().reshape(masks.shape[0], -1)
+        self.n_views, self.n_pix = m.shape
+        self.mode, self.fraction = mode, mask_fraction
+        self.inside = m.reshape(-1).nonzero().squeeze(1)
+        self.gen = torch.Generator().manual_seed(int(seed))
+
+    def sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """``n`` samples: ``(view_ids (n,), flat (n,))`` long CPU tensors."""
+        n_in = round(n * self.fraction) if self.mode == "mask" else 0
+        g = torch.randint(0, self.n_views * self.n_pix, (n - n_in,), generator=self.gen)
+        if n_in:
+            pick = torch.randint(0, self.inside.numel(), (n_in,), generator=self.gen)
+            g = torch.cat([self.inside[pick], g])
+        return g // self.n_pix, g % self.n_pix
+
+    def uniform_points(self, n: int) -> torch.Tensor:
+        """``(n, 3)`` float32 points uniform in ``[-1, 1]³`` (Eikonal samples)."""
+        return torch.rand((n, 3), generator=self.gen) * 2 - 1
+
+    def state(self) -> torch.Tensor:
+        return self.gen.get_state()
+
+    def set_state(self, state: torch.Tensor) -> None:
+        self.gen.set_state(state)

@@ -1,0 +1,265 @@
+"""``reconstruct(scene, out_dir, config)``: fit an SDF to one modality of a scene.
+
+Writes ``OUT/config.json`` (the resolved config), ``OUT/checkpoints/latest.pt``
+(every ``checkpoint_minutes``, at the end and on Ctrl-C), ``OUT/mesh.ply`` in
+world units and ``OUT/normals/`` (normal maps of every view, AoLP comparison).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from tpmvs.data.types import Scene
+from tpmvs.errors import InputError, TpmvsError
+from tpmvs.fields import SDFField, make_field
+from tpmvs.recon.checkpoint import Snapshot, atomic_write_bytes, load_checkpoint, save_checkpoint
+from tpmvs.recon.config import TrainConfig
+from tpmvs.recon.mesh import extract_mesh, write_mesh
+from tpmvs.recon.methods import Method, make_method
+from tpmvs.recon.outputs import write_normal_maps
+from tpmvs.recon.sampling import PixelSampler
+from tpmvs.recon.step import training_losses
+from tpmvs.recon.validate import validate_modality
+from tpmvs.render.normal_maps import render_normal_maps
+from tpmvs.render.views import ViewSet
+
+
+@dataclass
+class ReconResult:
+    """What :func:`reconstruct` produced."""
+
+    out_dir: Path
+    mesh_path: Path | None
+    config_path: Path
+    checkpoint_path: Path
+    field: SDFField
+    steps: int
+    wall_s: float
+    history: list[dict[str, float]] = field(default_factory=list)
+    rollbacks: int = 0
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` -> CUDA if available else CPU; otherwise ``torch.device(name)``."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    try:
+        dev = torch.device(name)
+    except RuntimeError as e:
+        raise InputError("device", f"not a torch device: {name!r}") from e
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise InputError("device", "cuda requested but torch sees no CUDA device")
+    return dev
+
+
+class Run:
+    """State of one training run (field, method, optimiser, sampler)."""
+
+    def __init__(self, scene: Scene, cfg: TrainConfig, device: torch.device) -> None:
+        self.cfg = cfg
+        self.modality = scene.modality(cfg.modality)
+        self.method: Method = make_method(cfg.method)
+        validate_modality(self.modality, scene.root, needs_aolp=self.method.needs_visibility)
+        torch.manual_seed(cfg.seed)
+        self.views = ViewSet.from_modality(self.modality, device)
+        fcfg = copy.deepcopy(cfg.field)
+        fcfg.feature_dim = max(fcfg.feature_dim, self.method.feature_dim)
+        self.field = make_field(fcfg).to(device)
+        self.method.prepare(self.modality, self.views, cfg)
+        self.extras = nn.ModuleDict(self.method.extra_modules()).to(device)
+        self.modules = {"field": self.field, "extras": self.extras}
+        params = list(self.field.parameters()) + list(self.extras.parameters())
+        self.optim = torch.optim.Adam(params, lr=cfg.lr)
+        self.sampler = PixelSampler(
+            self.views.masks, cfg.pixel_sampling, cfg.mask_fraction, cfg.seed
+        )
+        self.steps_per_epoch = cfg.steps_per_epoch or self.views.n_views
+        self.total_steps = cfg.epochs * self.steps_per_epoch
+        self.step = 0
+        self.depth_vis = None
+        if self.method.needs_visibility and cfg.visibility == "depth":
+            from tpmvs.render.depth_visibility import DepthVisibility
+
+            self.depth_vis = DepthVisibility(
+                self.views, every=cfg.depth_every, factor=cfg.depth_factor, trace_cfg=cfg.trace
+            )
+        elif cfg.visibility not in ("trace", "depth"):
+            raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
+
+    def state(self) -> dict:
+        return {
+            "step": self.step,
+            "modules": {k: m.state_dict() for k, m in self.modules.items()},
+            "optim": self.optim.state_dict(),
+            "sampler": self.sampler.state(),
+            "torch_rng": torch.get_rng_state(),
+            "config": self.cfg.to_dict(),
+        }
+
+    def load(self, st: dict) -> None:
+        if st["config"]["field"] != self.cfg.to_dict()["field"]:
+            raise InputError("resume", "the checkpoint's field config differs from this run's")
+        for k, m in self.modules.items():
+            m.load_state_dict(st["modules"][k])
+        self.optim.load_state_dict(st["optim"])
+        self.sampler.set_state(st["sampler"])
+        torch.set_rng_state(st["torch_rng"])
+        self.step = int(st["step"])
+
+    def lr_at(self, step: int) -> float:
+        return self.cfg.lr * self.cfg.lr_final_factor ** (step / max(self.total_steps, 1))
+
+    def train_step(self) -> dict[str, float] | None:
+        """One optimiser step; None if the loss or a gradient was not finite."""
+        epoch = self.step // self.steps_per_epoch
+        for g in self.optim.param_groups:
+            g["lr"] = self.lr_at(self.step)
+        if hasattr(self.field, "set_step"):  # coarse-to-fine fields (tpmvs.fields.grid)
+            self.field.set_step(self.step)
+        if self.depth_vis is not None:
+            self.depth_vis.maybe_refresh(self.field, self.step)
+        self.optim.zero_grad(set_to_none=True)
+        total, logs, _ = training_losses(
+            self.field, self.method, self.views, self.sampler, self.cfg, epoch, self.depth_vis
+        )
+        if not torch.isfinite(total):
+            return None
+        total.backward()
+        params = [p for grp in self.optim.param_groups for p in grp["params"] if p.grad is not None]
+        if not all(bool(torch.isfinite(p.grad).all()) for p in params):
+            return None
+        self.optim.step()
+        self.step += 1
+        logs["epoch"] = epoch
+        return logs
+
+
+def reconstruct(
+    scene: Scene, out_dir: Path | str, config: TrainConfig, resume: bool = False
+) -> ReconResult:
+    """Train ``config.method`` on ``scene`` and write the run folder ``out_dir``.
+
+    Args:
+        scene: a loaded scene (``tpmvs.data.io.load_scene``) or an in-memory one.
+        out_dir: run folder (created).
+        config: resolved :class:`TrainConfig`.
+        resume: continue from ``out_dir/checkpoints/latest.pt``.
+
+    Returns:
+        :class:`ReconResult`. On Ctrl-C a checkpoint is written, then
+        ``KeyboardInterrupt`` propagates.
+
+    Raises:
+        SceneError / InputError: invalid scene or options, before any training.
+    """
+    t0 = time.monotonic()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    device = resolve_device(config.device)
+    if device.type == "cpu" and config.cpu_threads:
+        torch.set_num_threads(int(config.cpu_threads))
+    run = Run(scene, config, device)
+    ckpt = out / "checkpoints" / "latest.pt"
+    if resume:
+        run.load(load_checkpoint(ckpt, device))
+    resolved = {
+        **config.to_dict(),
+        "resolved_device": str(device),
+        "steps_per_epoch": run.steps_per_epoch,
+        "total_steps": run.total_steps,
+    }
+    atomic_write_bytes(out / "config.json", json.dumps(resolved, indent=2).encode())
+    writer = _tensorboard(out) if config.tensorboard else None
+    history, rollbacks = [], 0
+    snap = Snapshot()
+    snap.take(run.modules, run.optim)
+    last_ckpt = time.monotonic()
+    bar = tqdm(
+        total=run.total_steps,
+        initial=run.step,
+        desc="reconstruct",
+        disable=not config.progress,
+        dynamic_ncols=True,
+    )
+    try:
+        while run.step < run.total_steps:
+            if config.max_minutes is not None and time.monotonic() - t0 > 60 * config.max_minutes:
+                break
+            logs = run.train_step()
+            if logs is None:
+                rollbacks += 1
+                if rollbacks > config.max_rollbacks or not snap.restore(run.modules, run.optim):
+                    raise TpmvsError(f"training diverged (non-finite loss {rollbacks} times)")
+                continue
+            bar.update(1)
+            if run.step % config.log_every == 0 or run.step == run.total_steps:
+                logs["step"] = run.step
+                history.append(logs)
+                bar.set_postfix(
+                    {k: f"{logs[k]:.3g}" for k in ("tsc", "silhouette", "eikonal") if k in logs}
+                )
+                if writer is not None:
+                    for k, v in logs.items():
+                        writer.add_scalar(f"train/{k}", v, run.step)
+                snap.take(run.modules, run.optim)
+            if time.monotonic() - last_ckpt > 60 * config.checkpoint_minutes:
+                save_checkpoint(ckpt, run.state())
+                last_ckpt = time.monotonic()
+    except KeyboardInterrupt:
+        save_checkpoint(ckpt, run.state())
+        raise
+    finally:
+        bar.close()
+        if writer is not None:
+            writer.close()
+    save_checkpoint(ckpt, run.state())
+    atomic_write_bytes(out / "history.json", json.dumps(history).encode())
+    mesh_path = _finish(run, out, config)
+    return ReconResult(
+        out_dir=out,
+        mesh_path=mesh_path,
+        config_path=out / "config.json",
+        checkpoint_path=ckpt,
+        field=run.field,
+        steps=run.step,
+        wall_s=time.monotonic() - t0,
+        history=history,
+        rollbacks=rollbacks,
+    )
+
+
+def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
+    run.field.eval()
+    mesh = extract_mesh(
+        run.field,
+        run.modality.scale_mat,
+        config.mesh_resolution,
+        config.largest_component,
+        progress=config.progress,
+    )
+    write_mesh(mesh, out / "mesh.ply")
+    if config.normal_maps:
+        normals = render_normal_maps(run.field, run.views, config.trace, progress=config.progress)
+        write_normal_maps(out / "normals", normals, run.modality)
+    return out / "mesh.ply"
+
+
+def _tensorboard(out: Path):
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError as e:
+        raise InputError(
+            "tensorboard", "needs the tensorboard package: pip install 'tpmvs[tensorboard]'"
+        ) from e
+    return SummaryWriter(str(out / "tb"))
+
+
+__all__ = ["ReconResult", "reconstruct", "resolve_device"]
