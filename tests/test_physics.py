@@ -210,3 +210,14 @@ def test_opaque_body_stokes_torch_gradcheck():
     assert torch.autograd.gradcheck(lambda t, k: opaque_body_stokes(t, 1.5, k, 290.0), (theta, T))
     out = opaque_body_stokes(theta.detach().float(), 1.5, 320.0, 290.0)
     assert out.shape == (3, 3) and out.dtype == torch.float32
+
+
+def test_shapes_that_do_not_broadcast_name_the_arguments():
+    with pytest.raises(InputError, match="theta, eta"):
+        fresnel_rs(np.zeros(3), np.full(4, 1.5))
+    with pytest.raises(InputError, match="T_K"):
+        opaque_body_stokes(np.zeros(3), 1.5, np.full(2, 300.0), 290.0)
+    with pytest.raises(InputError, match="phi"):
+        rotate_stokes(np.ones((3, 3)), np.zeros(2))
+    with pytest.raises(InputError, match="wavelength_m, T_K"):
+        planck_radiance(np.full(3, 1e-5), np.full(2, 300.0))

@@ -92,3 +92,13 @@ def check_eta(eta: Any) -> None:
             raise InputError("eta", "imaginary part (extinction κ) must be ≥ 0")
     else:
         check_positive("eta", eta, " (relative refractive index)")
+
+
+def check_broadcast(**named: Any) -> None:
+    """Raise ``InputError`` naming the arguments whose shapes do not broadcast."""
+    shapes = {k: tuple(np.shape(v)) for k, v in named.items()}
+    try:
+        np.broadcast_shapes(*shapes.values())
+    except ValueError:
+        desc = ", ".join(f"{k} {v}" for k, v in shapes.items())
+        raise InputError(", ".join(shapes), f"shapes do not broadcast: {desc}") from None

@@ -16,7 +16,15 @@ from __future__ import annotations
 from typing import Any
 
 from tpmvs.errors import InputError
-from tpmvs.physics._array import check_eta, check_finite, coerce, is_complex, namespace, stack
+from tpmvs.physics._array import (
+    check_broadcast,
+    check_eta,
+    check_finite,
+    coerce,
+    is_complex,
+    namespace,
+    stack,
+)
 from tpmvs.physics.fresnel import fresnel_rp, fresnel_rs
 from tpmvs.physics.planck import LWIR_BAND, band_radiance
 
@@ -25,6 +33,7 @@ def _real_eta(theta: Any, eta: Any, fn: str) -> tuple[Any, Any]:
     if is_complex(eta):
         raise InputError("eta", f"{fn} has a closed form for real η only")
     theta, eta = coerce(theta, eta)
+    check_broadcast(theta=theta, eta=eta)
     check_finite("theta", theta)
     check_eta(eta)
     return theta, eta
@@ -111,6 +120,7 @@ def opaque_body_stokes(
     Returns:
         ``(..., 3)`` Stokes ``(s0, s1, s2)`` in W·m⁻²·sr⁻¹.
     """
+    check_broadcast(theta=theta, eta=eta, T_K=T_K, T_env_K=T_env_K)
     Rs, Rp = fresnel_rs(theta, eta), fresnel_rp(theta, eta)
     L = band_radiance(T_K, *band)
     L_env = band_radiance(T_env_K, *band)

@@ -22,7 +22,15 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-from tpmvs.physics._array import check_eta, check_finite, coerce, is_complex, is_torch, namespace
+from tpmvs.physics._array import (
+    check_broadcast,
+    check_eta,
+    check_finite,
+    coerce,
+    is_complex,
+    is_torch,
+    namespace,
+)
 
 
 class FresnelAmplitudes(NamedTuple):
@@ -37,6 +45,7 @@ class FresnelAmplitudes(NamedTuple):
 
 def _prepare(theta: Any, eta: Any) -> tuple[Any, Any, Any, Any]:
     theta, eta = coerce(theta, eta)
+    check_broadcast(theta=theta, eta=eta)
     check_finite("theta", theta)
     check_eta(eta)
     xp = namespace(theta)
@@ -67,6 +76,7 @@ def snell(theta: Any, eta: Any) -> Any:
         the argument is clipped, giving π/2 (total internal reflection).
     """
     theta, eta = coerce(theta, eta)
+    check_broadcast(theta=theta, eta=eta)
     check_finite("theta", theta)
     check_eta(eta)
     xp = namespace(theta)

@@ -18,7 +18,7 @@ from __future__ import annotations
 from typing import Any
 
 from tpmvs.errors import InputError
-from tpmvs.physics._array import check_finite, coerce, is_complex, namespace, stack
+from tpmvs.physics._array import check_broadcast, check_finite, coerce, is_complex, namespace, stack
 from tpmvs.physics.fresnel import fresnel_amplitudes
 
 
@@ -66,6 +66,7 @@ def rotate_stokes(s: Any, phi: Any) -> Any:
     s, phi = coerce(s, phi)
     if s.ndim == 0 or s.shape[-1] not in (3, 4):
         raise InputError("s", f"last axis must be 3 or 4 Stokes components, got {tuple(s.shape)}")
+    check_broadcast(s=s[..., 0], phi=phi)
     xp = namespace(s)
     c, si = xp.cos(2 * phi), xp.sin(2 * phi)
     s1 = s[..., 1] * c - s[..., 2] * si

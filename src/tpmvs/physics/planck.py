@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from tpmvs.errors import InputError
-from tpmvs.physics._array import check_positive, coerce, namespace
+from tpmvs.physics._array import check_broadcast, check_positive, coerce, namespace
 
 H = 6.62607015e-34  # Planck constant, J·s (exact, SI 2019)
 C = 299792458.0  # speed of light, m/s (exact)
@@ -36,6 +36,7 @@ def planck_radiance(wavelength_m: Any, T_K: Any) -> Any:
         Spectral radiance ``(...)`` in W·m⁻²·sr⁻¹·m⁻¹ (per metre of wavelength).
     """
     lam, T = coerce(wavelength_m, T_K)
+    check_broadcast(wavelength_m=lam, T_K=T)
     check_positive("wavelength_m", lam, " metres")
     check_positive("T_K", T, " kelvin")
     xp = namespace(lam)
