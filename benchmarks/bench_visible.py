@@ -8,7 +8,8 @@ Usage::
 The object is placed as ``tpmvs simulate`` places it (0.15 m diagonal, z up), the
 thermal turntable is the simulator's default (FLIR Boson 320, 24 views) and the
 visible cameras are the default BFS-U3-51S5P rig (612 × 512, 5 cm baseline).
-Prints one Markdown table row: mesh, views, size, spp, material, seconds, s/view,
+Prints one Markdown table row: mesh, views, size, spp, material, wall seconds,
+CPU seconds (all threads of this process; the machine may be shared), s/view,
 and the AoLP noise (circular std over the object of the difference between two
 renders with different seeds, divided by √2: the per-image noise at this spp).
 """
@@ -16,6 +17,7 @@ renders with different seeds, divided by √2: the per-image noise at this spp).
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 from pathlib import Path
@@ -50,18 +52,19 @@ def main() -> None:
     mesh = load_object(args.mesh)
     config = SimConfig(n_views=args.views)
     cams = visible_cameras(thermal_cameras(mesh, config))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     out = render_visible(mesh, cams, args.material, spp=args.spp, seed=0)
-    seconds = time.perf_counter() - t0
+    seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
     # Noise estimate from a second render of the first view only.
     again = render_visible(mesh, cams[:1], args.material, spp=args.spp, seed=1000, progress=False)
     noise = aolp_noise_deg(out["stokes"][0], again["stokes"][0], out["masks"][0])
     c = cams[0]
     print(f"# {platform.processor() or platform.machine()}, {time.strftime('%Y-%m-%d')}")
-    print("| mesh | views | size | spp | material | seconds | s/view | AoLP noise (deg) |")
+    print(f"# load average at the end: {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print("| mesh | views | size | spp | material | seconds | CPU s | s/view | AoLP noise (deg) |")
     print(
         f"| {Path(args.mesh).name} | {len(cams)} | {c.width}x{c.height} | {args.spp} "
-        f"| {args.material} | {seconds:.1f} | {seconds / len(cams):.2f} | {noise:.1f} |"
+        f"| {args.material} | {seconds:.1f} | {cpu:.1f} | {seconds / len(cams):.2f} | {noise:.1f} |"
     )
 
 

@@ -180,6 +180,16 @@ def test_gradient_sky_is_bright_towards_world_up() -> None:
     np.testing.assert_allclose(s0[1], 0.05, rtol=0.1)
 
 
+def test_same_seed_same_images() -> None:
+    mesh = trimesh.creation.icosphere(subdivisions=2, radius=RADIUS)
+    cam = _sphere_camera(24, 18)
+    a, b, c = (
+        render_visible(mesh, [cam], spp=4, seed=s, progress=False)["images"] for s in (5, 5, 6)
+    )
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
 def test_visible_cameras_rigid_offset() -> None:
     K = np.array([[1250.0, 0, 159.5], [0, 1250.0, 127.5], [0, 0, 1]])
     R, t = look_at([0.3, -1.2, 0.4], [0, 0, 0])
