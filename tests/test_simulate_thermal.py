@@ -10,7 +10,14 @@ import pytest
 
 from tpmvs import physics, polarimetry
 from tpmvs.geometry import normal_azimuth, pixel_grid, pixel_rays
-from tpmvs.simulate import HotSource, Sensor, SimConfig, load_object, thermal_cameras
+from tpmvs.simulate import (
+    HotSource,
+    Sensor,
+    SimConfig,
+    hot_neighbour,
+    load_object,
+    thermal_cameras,
+)
 from tpmvs.simulate.raycast import MeshCaster
 from tpmvs.simulate.scene import render_thermal
 
@@ -264,3 +271,21 @@ def test_drawn_hot_source_occludes_the_object_and_shows_its_radiance(sphere):
     hidden = dataclasses.replace(src, drawn=False)
     _, undrawn = render(sphere, dataclasses.replace(cfg, hot_sources=(hidden,)))
     np.testing.assert_array_equal(undrawn["masks"][0], plain["masks"][0])
+
+
+def test_lab_fixed_sources_keep_their_place_in_the_camera_frame(sphere):
+    from tpmvs.simulate.scene import placed_sources
+
+    cfg = dataclasses.replace(EXACT, n_views=5, hot_sources=(hot_neighbour(SIZE),))
+    cams = thermal_cameras(sphere, cfg)
+    axis = 0.5 * (sphere.bounds[0] + sphere.bounds[1])
+    seen = []
+    for cam in cams:
+        (src,) = placed_sources(cfg.hot_sources, cam, cams[0], axis)
+        seen.append(cam.R @ np.asarray(src.center_m) + cam.t)
+    np.testing.assert_allclose(seen, np.repeat(seen[:1], 5, axis=0), atol=1e-12)
+    # beside the object, just outside the frame
+    u = cams[0].K @ seen[0]
+    assert not 0 <= u[0] / u[2] < cfg.sensor.width
+    world = HotSource((0.1, 0.2, 0.3), 0.01, 350.0)
+    assert placed_sources((world,), cams[2], cams[0], axis) == (world,)

@@ -45,23 +45,28 @@ class HotSource:
     the object reflects specularly and that the camera sees where it is in view."""
 
     center_m: tuple[float, float, float]
-    """Centre in world coordinates (metres, z up, the object stands on z = 0)."""
+    """Centre, metres, z up, the object standing on z = 0: in world coordinates, or for
+    ``with_camera`` sources where it is at the first view (first camera on the +y side)."""
     radius_m: float
     """Radius in metres."""
     t_K: float
     """Blackbody temperature in kelvin."""
     drawn: bool = True
     """Also draw it in the images (unpolarized, emissivity 1); it is never in the masks."""
+    with_camera: bool = False
+    """Fixed in the lab, beside the turntable: it turns round the object with the camera."""
 
 
 def hot_point_source(size_m: float, t_K: float = 373.15) -> HotSource:
-    """A small hot source up and to the side: a highlight on the object (e.g. a lamp)."""
-    return HotSource((1.5 * size_m, 0.0, 2.0 * size_m), 0.1 * size_m, t_K)
+    """A small hot lamp in the lab, above the camera and to its side: a highlight on the
+    object's upper front."""
+    return HotSource((0.8 * size_m, 2.0 * size_m, 2.0 * size_m), 0.1 * size_m, t_K, True, True)
 
 
 def hot_neighbour(size_m: float, t_K: float = 333.15) -> HotSource:
-    """A large hot object standing next to the target (e.g. a warm mug)."""
-    return HotSource((0.0, 1.3 * size_m, 0.35 * size_m), 0.35 * size_m, t_K)
+    """A warm object standing beside the target, just outside the frame, as seen from the
+    camera: it lights one side of the object by reflection."""
+    return HotSource((1.3 * size_m, 0.0, 0.35 * size_m), 0.35 * size_m, t_K, True, True)
 
 
 @dataclass(frozen=True)

@@ -4,6 +4,7 @@ truth, written as a ``tpmvs-scene/1`` folder through :func:`tpmvs.data.write_sce
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 
@@ -22,7 +23,7 @@ from tpmvs.geometry import (
     pixel_rays,
     turntable_cameras,
 )
-from tpmvs.simulate.config import SimConfig
+from tpmvs.simulate.config import HotSource, SimConfig
 from tpmvs.simulate.objects import part_ids
 from tpmvs.simulate.raycast import MeshCaster
 from tpmvs.simulate.thermal import noise_sigma, render_thermal_view
@@ -83,6 +84,24 @@ def _check_parts(mesh: trimesh.Trimesh, config: SimConfig) -> None:
         raise InputError("eta", f"has {len(config.etas)} values but the mesh has {n_parts} parts")
 
 
+def placed_sources(
+    sources: tuple[HotSource, ...], cam: Camera, first: Camera, axis: np.ndarray
+) -> tuple[HotSource, ...]:
+    """World-frame hot sources for view ``cam``: ``with_camera`` sources turn about the
+    vertical line through ``axis`` by the camera's azimuth relative to ``first``."""
+    a0, a = (np.arctan2(*(c.center - axis)[[1, 0]]) for c in (first, cam))
+    c, s = np.cos(a - a0), np.sin(a - a0)
+    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return tuple(
+        dataclasses.replace(
+            src, center_m=tuple(axis + rot @ (np.asarray(src.center_m) - axis)), with_camera=False
+        )
+        if src.with_camera
+        else src
+        for src in sources
+    )
+
+
 def render_thermal(
     mesh: trimesh.Trimesh, cameras: list[Camera], config: SimConfig, progress: bool = True
 ) -> dict[str, np.ndarray]:
@@ -96,12 +115,15 @@ def render_thermal(
     """
     _check_parts(mesh, config)
     caster = MeshCaster(mesh)
+    axis = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
     views = []
     for i, cam in enumerate(
         tqdm(cameras, desc="thermal views", unit="view", disable=not progress or None)
     ):
         rng = np.random.default_rng([config.seed, i])
-        views.append(render_thermal_view(caster, cam, config, rng))
+        placed = placed_sources(config.hot_sources, cam, cameras[0], axis)
+        view_config = dataclasses.replace(config, hot_sources=placed)
+        views.append(render_thermal_view(caster, cam, view_config, rng))
     return {
         "images": np.stack([v.images for v in views]),
         "stokes": np.stack([v.stokes for v in views]).astype(np.float32),
