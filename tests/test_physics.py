@@ -221,3 +221,15 @@ def test_shapes_that_do_not_broadcast_name_the_arguments():
         rotate_stokes(np.ones((3, 3)), np.zeros(2))
     with pytest.raises(InputError, match="wavelength_m, T_K"):
         planck_radiance(np.full(3, 1e-5), np.full(2, 300.0))
+
+
+def test_emission_zenith_from_dolp_torch():
+    theta = torch.linspace(0.1, 1.4, 12, dtype=torch.float64)
+    rho = emission_dolp(theta, 1.5).requires_grad_(True)
+    back = emission_zenith_from_dolp(rho, 1.5)
+    assert isinstance(back, torch.Tensor)
+    torch.testing.assert_close(back, theta)
+    (grad,) = torch.autograd.grad(back.sum(), rho)
+    h = 1e-7  # derivative of the inverse = 1 / derivative of the forward map
+    fwd = (emission_dolp(theta + h, 1.5) - emission_dolp(theta - h, 1.5)) / (2 * h)
+    torch.testing.assert_close(grad, 1 / fwd, rtol=1e-5, atol=0)
