@@ -5,8 +5,8 @@ Conventions (docs/conventions.md §Fresnel):
 - ``theta`` is the angle of incidence (= the zenith angle θ of SPEC §1) in
   radians, ``eta`` the relative refractive index n_object / n_outside, real or
   complex ``n + iκ`` (κ ≥ 0 absorbs).
-- Amplitudes use the Hecht sign convention, in which ``r_s = r_p`` at normal
-  incidence only up to sign: ``r_s = (cosθ − k)/(cosθ + k)`` and
+- Amplitudes use the Hecht sign convention (``r_p = −r_s`` at normal
+  incidence): ``r_s = (cosθ − k)/(cosθ + k)`` and
   ``r_p = (η² cosθ − k)/(η² cosθ + k)`` with ``k = η cosθ_t = √(η² − sin²θ)``.
   For a dielectric with η > 1, ``r_s < 0`` everywhere and ``r_p > 0`` below
   Brewster's angle ``atan η``, so ``r_s r_p < 0`` there: the paper's cos δ = −1.

@@ -95,9 +95,8 @@ def reflection_mueller(theta: Any, eta: Any) -> Any:
     """Specular reflection ``F^R(θ)`` (paper Eq. 5) in the p-first frame.
 
     ``[[R+, R−, 0, 0], [R−, R+, 0, 0], [0, 0, R× cosδ, R× sinδ],
-    [0, 0, −R× sinδ, R× cosδ]]`` with ``R± = (R_p ± R_s)/2`` (p-first) and
-    ``R× e^{iδ} = r_p conj(r_s)`` conjugated: ``R× cosδ = Re(r_p r_s*)``,
-    ``R× sinδ = −Im(r_p r_s*)``. For a real η > 1, cos δ = −1 below Brewster's
+    [0, 0, −R× sinδ, R× cosδ]]`` with ``R± = (R_p ± R_s)/2`` (p-first),
+    ``R× cosδ = Re(r_p r_s*)`` and ``R× sinδ = −Im(r_p r_s*)``. For a real η > 1, cos δ = −1 below Brewster's
     angle and +1 above (the paper's rule), since ``r_s < 0`` and ``r_p`` changes
     sign there.
 
