@@ -96,9 +96,9 @@ def reflection_mueller(theta: Any, eta: Any) -> Any:
 
     ``[[R+, R−, 0, 0], [R−, R+, 0, 0], [0, 0, R× cosδ, R× sinδ],
     [0, 0, −R× sinδ, R× cosδ]]`` with ``R± = (R_p ± R_s)/2`` (p-first),
-    ``R× cosδ = Re(r_p r_s*)`` and ``R× sinδ = −Im(r_p r_s*)``. For a real η > 1, cos δ = −1 below Brewster's
-    angle and +1 above (the paper's rule), since ``r_s < 0`` and ``r_p`` changes
-    sign there.
+    ``R× cosδ = Re(r_p r_s*)`` and ``R× sinδ = −Im(r_p r_s*)``. For a real
+    η > 1, cos δ = −1 below Brewster's angle and +1 above (the paper's rule),
+    since ``r_s < 0`` and ``r_p`` changes sign there.
 
     Args:
         theta: angle of incidence ``(...)`` in radians, in [0, π/2].
