@@ -60,7 +60,7 @@ class HotSource:
 def hot_point_source(size_m: float, t_K: float = 373.15) -> HotSource:
     """A small hot lamp in the lab, above the camera and to its side: a highlight on the
     object's upper front."""
-    return HotSource((0.8 * size_m, 2.0 * size_m, 2.0 * size_m), 0.1 * size_m, t_K, True, True)
+    return HotSource((0.8 * size_m, 2.0 * size_m, 2.0 * size_m), 0.2 * size_m, t_K, True, True)
 
 
 def hot_neighbour(size_m: float, t_K: float = 333.15) -> HotSource:
