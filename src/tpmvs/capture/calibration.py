@@ -72,24 +72,25 @@ def _check_sizes(images: list[tuple[str, np.ndarray]]) -> tuple[int, int]:
 
 
 def detect_all(
-    images: list[tuple[str, np.ndarray]], board: BoardSpec
-) -> tuple[list[str], list[np.ndarray], list[str]]:
-    """Detect ``board`` in each ``(name, image)``; returns found names, their points
-    ``(P, 2)`` and the names where it was not found."""
-    found, points, rejected = [], [], []
-    for name, img in images:
+    images: list[tuple[str, np.ndarray]], boards: list[BoardSpec]
+) -> tuple[list[str], list[np.ndarray], list[np.ndarray], list[str]]:
+    """Detect ``boards[k]`` in image k; returns the names where it was found, their
+    object points ``(P, 3)`` and image points ``(P, 2)``, and the other names."""
+    found, objs, points, rejected = [], [], [], []
+    for (name, img), board in zip(images, boards, strict=True):
         pts = detect_board(img, board)
         if pts is None:
             rejected.append(name)
         else:
             found.append(name)
+            objs.append(board.object_points())
             points.append(pts)
-    return found, points, rejected
+    return found, objs, points, rejected
 
 
 def calibrate_intrinsics(
     images: list[tuple[str, np.ndarray]],
-    board: BoardSpec,
+    board: BoardSpec | list[BoardSpec],
     fix_k3: bool = True,
     min_images: int = MIN_INTRINSIC_IMAGES,
 ) -> CameraCalibration:
@@ -97,7 +98,8 @@ def calibrate_intrinsics(
 
     Args:
         images: ``(file name, (H, W) grey image)`` pairs, all of one size.
-        board: the target seen in them.
+        board: the target seen in them, or one per image (a camera's stereo
+            pairs show another board than its own calibration images).
         fix_k3: hold the sixth-order radial term at zero.
         min_images: fewest images with a detected board to go on with.
 
@@ -112,7 +114,8 @@ def calibrate_intrinsics(
     if not images:
         raise SceneError(Path("calibration"), "no calibration images")
     width, height = _check_sizes(images)
-    found, points, rejected = detect_all(images, board)
+    boards = board if isinstance(board, list) else [board] * len(images)
+    found, objs, points, rejected = detect_all(images, boards)
     if rejected:
         warnings.warn(
             f"board not found in {len(rejected)} image(s): {', '.join(rejected)}", stacklevel=2
@@ -121,13 +124,13 @@ def calibrate_intrinsics(
         folder = Path(images[0][0]).parent
         raise SceneError(
             folder,
-            f"board ({board.kind} {board.rows}x{board.cols}) found in {len(found)} image(s), need "
+            f"board ({boards[0].kind} {boards[0].rows}x{boards[0].cols}) found in {len(found)} "
+            f"image(s), need "
             f"{min_images}; not found in: {', '.join(rejected) or '-'}",
         )
-    obj = board.object_points()
     flags = cv2.CALIB_FIX_K3 if fix_k3 else 0
     rms, K, dist, _, _, _, _, per_view = cv2.calibrateCameraExtended(
-        [obj] * len(points), points, (width, height), None, None, flags=flags
+        objs, points, (width, height), None, None, flags=flags
     )
     return CameraCalibration(
         K=np.asarray(K, np.float64),

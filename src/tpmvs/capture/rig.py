@@ -53,22 +53,43 @@ def grey_for_detection(spec: CameraSpec, image: np.ndarray) -> np.ndarray:
     return images.mean(axis=-1)
 
 
-def _read_set(spec: CameraSpec, files: list[Path]) -> list[tuple[str, np.ndarray]]:
-    return [(str(p), grey_for_detection(spec, read_image(p))) for p in files]
+def _stereo_pairs(capture: Capture) -> list[tuple[str, Path, Path]]:
+    folder = capture.root / "calibration" / "stereo"
+    vis_files = list_images(folder, "*_visible.*")
+    if not vis_files:
+        raise SceneError(folder, "no stereo pairs (<k>_visible.png + <k>_thermal.tiff)")
+    pairs = []
+    for v in vis_files:
+        key = v.stem[: -len("_visible")]
+        th = list_images(folder, f"{key}_thermal.*")
+        if not th:
+            raise SceneError(v, f"has no partner {key}_thermal.* in the same folder")
+        pairs.append((key, v, th[0]))
+    if capture.stereo_board is None:
+        raise SceneError(capture.root / "capture.json", "stereo_board is not given")
+    return pairs
 
 
-def calibrate_capture(capture: Capture) -> RigCalibration:
+def calibrate_capture(capture: Capture, stereo_in_intrinsics: bool = True) -> RigCalibration:
     """Run every calibration the capture folder provides images for.
 
     Reads ``calibration/thermal/*``, ``calibration/visible/*`` and the pairs
     ``calibration/stereo/<k>_visible.*`` + ``<k>_thermal.*``.
 
+    Args:
+        capture: the parsed capture folder.
+        stereo_in_intrinsics: also use each camera's half of the stereo pairs
+            for its intrinsics (more views of the board: a better K, and the
+            stereo depth error follows the focal-length errors of both cameras).
+
     Raises:
         SceneError: naming the folder with no images, or the files at fault.
     """
     cal = capture.root / "calibration"
+    pairs = _stereo_pairs(capture) if capture.visible is not None else []
     specs = [capture.thermal] + ([capture.visible] if capture.visible else [])
     out: dict[str, CameraCalibration] = {}
+    read: dict[Path, np.ndarray] = {}
     for spec in specs:
         if spec.calibration_board is None:
             raise SceneError(
@@ -77,24 +98,23 @@ def calibrate_capture(capture: Capture) -> RigCalibration:
         files = list_images(cal / spec.name)
         if not files:
             raise SceneError(cal / spec.name, "no calibration images")
-        out[spec.name] = calibrate_intrinsics(_read_set(spec, files), spec.calibration_board)
+        boards = [spec.calibration_board] * len(files)
+        if stereo_in_intrinsics:
+            extra = [v if spec.name == "visible" else t for _, v, t in pairs]
+            files, boards = files + extra, boards + [capture.stereo_board] * len(extra)
+        images = []
+        for p in files:
+            read[p] = grey_for_detection(spec, read_image(p))
+            images.append((str(p), read[p]))
+        out[spec.name] = calibrate_intrinsics(images, boards)
     stereo = None
     if capture.visible is not None:
-        vis_files = list_images(cal / "stereo", "*_visible.*")
-        if not vis_files:
-            raise SceneError(cal / "stereo", "no stereo pairs (<k>_visible.png + <k>_thermal.tiff)")
-        pairs = []
-        for v in vis_files:
-            key = v.stem[: -len("_visible")]
-            th = list_images(cal / "stereo", f"{key}_thermal.*")
-            if not th:
-                raise SceneError(v, f"has no partner {key}_thermal.* in the same folder")
-            pairs.append(
-                (key, grey_for_detection(capture.visible, read_image(v)), read_image(th[0]))
-            )
-        if capture.stereo_board is None:
-            raise SceneError(capture.root / "capture.json", "stereo_board is not given")
-        stereo = calibrate_stereo(pairs, capture.stereo_board, out["visible"], out["thermal"])
+
+        def get(spec: CameraSpec, p: Path) -> np.ndarray:
+            return read[p] if p in read else grey_for_detection(spec, read_image(p))
+
+        imgs = [(k, get(capture.visible, v), get(capture.thermal, t)) for k, v, t in pairs]
+        stereo = calibrate_stereo(imgs, capture.stereo_board, out["visible"], out["thermal"])
     return RigCalibration(out["thermal"], out.get("visible"), stereo)
 
 

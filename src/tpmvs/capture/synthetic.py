@@ -12,6 +12,8 @@ and by the worked example of ``docs/capture.md``:
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import sys
 from pathlib import Path
 from typing import Any
@@ -45,11 +47,11 @@ SPHERE = (np.array([0.008, -0.004, 0.05]), 0.035)
 
 
 def _board_pose(
-    rng: np.random.Generator, board: BoardSpec, dist: float
+    rng: np.random.Generator, board: BoardSpec, dist: float, tilt: float = 0.7
 ) -> tuple[np.ndarray, np.ndarray]:
     """A random pose of a board facing the camera (board z points away from it)."""
     c = board.object_points().mean(0).astype(np.float64)
-    d = np.array([rng.uniform(-0.7, 0.7), rng.uniform(-0.7, 0.7), -1.0])
+    d = np.array([rng.uniform(-tilt, tilt), rng.uniform(-tilt, tilt), -1.0])
     d *= dist * rng.uniform(0.9, 1.15) / np.linalg.norm(d)
     R, _ = look_at(c + d, c, up=(0, -1, 0))
     R = Rotation.from_euler("z", rng.uniform(-15, 15), degrees=True).as_matrix() @ R
@@ -117,7 +119,7 @@ def make_synthetic_capture(
         R, t = _board_pose(rng, VISIBLE_BOARD, 0.6)
         img = 30 + 190 * render_texture(gv, vtex[0], vtex[1], PPM, R, t, outside=0.6)
         _save(root / f"calibration/visible/{k:03d}.png", _finish(img, rng, 2.0), False)
-        R, t = _board_pose(rng, THERMAL_BOARD, 0.62)
+        R, t = _board_pose(rng, THERMAL_BOARD, 0.62, tilt=0.35)  # both cameras see it whole
         img = 20 + 200 * render_texture(gv, ttex[0], ttex[1], PPM, R, t, outside=0.3)  # holes dark
         _save(root / f"calibration/stereo/{k:03d}_visible.png", _finish(img, rng, 2.0), False)
         img = _thermal_board(gt, ttex, R_S @ R, R_S @ t + T_S, rng)
@@ -196,6 +198,35 @@ def make_synthetic_capture(
     }
     (root / "truth.json").write_text(json.dumps(small, indent=1))
     return out
+
+
+def cached_synthetic_capture(cache_dir: str | Path, **kwargs: Any) -> tuple[Path, dict[str, Any]]:
+    """The capture of ``make_synthetic_capture(**kwargs)`` under ``cache_dir``, made
+    once: the sub-folder is keyed on the generator's source and arguments, so a
+    changed generator never serves a stale capture.
+
+    Returns:
+        The capture folder (treat as read-only; copy it to alter it) and the truth.
+    """
+    import hashlib
+    import inspect
+
+    from tpmvs.capture import synth_render
+
+    src = inspect.getsource(sys.modules[__name__]) + inspect.getsource(synth_render)
+    key = hashlib.sha1((src + repr(sorted(kwargs.items()))).encode()).hexdigest()[:12]
+    root = Path(cache_dir) / f"synthetic-{key}"
+    done = root / "truth.npz"
+    if not done.is_file():
+        tmp = Path(cache_dir) / f".synthetic-{key}-{os.getpid()}"
+        shutil.rmtree(tmp, ignore_errors=True)
+        truth = make_synthetic_capture(tmp / "capture", **kwargs)
+        np.savez(tmp / "truth.npz", **{k: np.asarray(v) for k, v in truth.items()})
+        shutil.rmtree(root, ignore_errors=True)
+        os.replace(tmp, root)
+    with np.load(done) as z:
+        truth = {k: z[k] for k in z.files}
+    return root / "capture", truth
 
 
 if __name__ == "__main__":
