@@ -198,6 +198,13 @@ MATERIALS: dict[str, dict] = {
         "distribution": "ggx",
         "int_ior": 1.5,
     },
+    "black_plastic": {  # low albedo: specular (AoLP = φ + π/2) dominates, as in the paper
+        "type": "pplastic",
+        "diffuse_reflectance": {"type": "rgb", "value": [0.03, 0.03, 0.03]},
+        "alpha": 0.1,
+        "distribution": "ggx",
+        "int_ior": 1.5,
+    },
     "glass": {"type": "dielectric", "int_ior": 1.5, "ext_ior": 1.0},
     "conductor": {"type": "roughconductor", "material": "Al", "alpha": 0.1, "distribution": "ggx"},
 }
