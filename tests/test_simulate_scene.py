@@ -170,3 +170,11 @@ def test_cli_help_explains_every_option():
     for action in sub._actions:
         if action.option_strings and action.dest != "help":
             assert action.help and len(action.help) > 10, action.dest
+
+
+@pytest.mark.parametrize("name", ["sphere", "bottle", "tumbler"])
+def test_every_builtin_simulates_to_a_valid_scene(name, tmp_path):
+    eta = (1.5, 1.8) if name == "tumbler" else 1.5
+    cfg = dataclasses.replace(CFG, n_views=2, eta=eta)
+    simulate_scene(load_object(name), tmp_path / name, cfg, progress=False)
+    assert validate_scene(tmp_path / name) == []
