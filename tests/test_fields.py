@@ -96,7 +96,7 @@ def test_analytic_fields():
 
 def test_make_field_kinds_and_errors():
     assert isinstance(make_field(FieldConfig(width=32, n_freqs=2)), MLPSDF)
-    with pytest.raises(InputError, match="field.kind"):
+    with pytest.raises(InputError, match=r"field\.kind"):
         make_field(FieldConfig(kind="voxels"))
     with pytest.raises(InputError, match="skip_in"):
         make_field(FieldConfig(width=32, depth=4, skip_in=(4,)))
