@@ -1,0 +1,159 @@
+"""Accuracy against wall time of a preset on a scene (the ``fast`` preset's benchmark).
+
+Trains with the engine's own :class:`tpmvs.recon.trainer.Run`; at each of the
+``--eval-at`` training minutes it extracts the mesh and evaluates it with
+``tpmvs.evaluate.evaluate_run`` (ICP alignment, independent of training). The
+clock counts training only; mesh extraction of the last point is timed
+separately, so ``train + final mesh`` is the wall time a user waits.
+
+Example (the numbers of ``benchmarks/results/fast.md``)::
+
+    tpmvs simulate ../shared/data/meshes/spot.obj /tmp/spot
+    python benchmarks/bench_fast.py /tmp/spot --preset fast --minutes 9 \\
+        --eval-at 1 2 4 6 9 --out /tmp/bench/spot_fast
+    python benchmarks/bench_fast.py /tmp/spot --preset fast --set tsc_weighting=none ...
+
+Writes ``OUT/curve.json`` and prints one Markdown row per evaluation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+
+def parse_value(text: str):
+    """``"1e-3"`` -> 1e-3, ``"true"`` -> True, ``"none"`` -> None, else the string."""
+    low = text.lower()
+    if low in ("true", "false"):
+        return low == "true"
+    if low == "none":
+        return None
+    for cast in (int, float):
+        try:
+            return cast(text)
+        except ValueError:
+            pass
+    return text
+
+
+def apply_overrides(cfg, items: list[str]):
+    """``key=value`` (nested with dots, e.g. ``field.grid_options.max_res=96``)."""
+    for item in items:
+        key, _, value = item.partition("=")
+        *path, last = key.split(".")
+        obj = cfg
+        for p in path:
+            obj = obj[p] if isinstance(obj, dict) else getattr(obj, p)
+        if isinstance(obj, dict):
+            obj[last] = parse_value(value)
+        else:
+            if not hasattr(obj, last):
+                raise SystemExit(f"--set {item}: no option {last!r}")
+            setattr(obj, last, parse_value(value))
+    return cfg
+
+
+def evaluate_now(run, out: Path, scene, resolution: int) -> dict:
+    from tpmvs.evaluate import evaluate_run
+    from tpmvs.recon.mesh import extract_mesh, write_mesh
+
+    t = time.perf_counter()
+    run.field.eval()
+    mesh = extract_mesh(run.field, run.modality.scale_mat, resolution)
+    run.field.train()
+    mesh_s = time.perf_counter() - t
+    out.mkdir(parents=True, exist_ok=True)
+    write_mesh(mesh, out / "mesh.ply")
+    m = evaluate_run(out, scene, error_maps=False, progress=False)
+    keys = ("chamfer_rel", "normal_mae_deg", "chamfer", "fscore")
+    return {"mesh_s": mesh_s, **{k: m.get(k) for k in keys}}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scene")
+    ap.add_argument("--preset", default="fast")
+    ap.add_argument("--minutes", type=float, default=9.0, help="training wall minutes")
+    ap.add_argument("--eval-at", type=float, nargs="+", default=[1, 2, 4, 6, 9])
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides key=value")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument(
+        "--clock",
+        choices=("cpu", "wall"),
+        default="wall",
+        help="what --minutes and --eval-at count: wall time, or process CPU "
+        "time / threads (the wall time of an otherwise idle machine)",
+    )
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--label", default=None)
+    args = ap.parse_args(argv)
+
+    from tpmvs.data.io import load_scene
+    from tpmvs.recon.config import preset
+    from tpmvs.recon.trainer import Run
+
+    torch.set_num_threads(args.threads)
+    out = Path(args.out)
+    scene = load_scene(args.scene, modalities=("thermal",))
+    cfg = apply_overrides(preset(args.preset), args.set)
+    cfg.progress = False
+    dev = torch.device("cuda" if cfg.device == "auto" and torch.cuda.is_available() else "cpu")
+    run = Run(scene, cfg, dev)
+    marks = sorted(m for m in args.eval_at if m <= args.minutes)
+    if not marks or marks[-1] < args.minutes:
+        marks.append(args.minutes)
+    label = args.label or f"{args.preset} {' '.join(args.set)}".strip()
+    curve, train_s, wall_s, rollbacks = [], 0.0, 0.0, 0
+    print(f"| {label} | min ({args.clock}) | wall min | steps | chamfer_rel % | normal MAE ° "
+          "| mesh s |", flush=True)  # fmt: skip
+    while marks:
+        t, c = time.perf_counter(), time.process_time()
+        logs = run.train_step()
+        if dev.type == "cuda":
+            torch.cuda.synchronize()
+        wall_s += time.perf_counter() - t
+        cpu = (time.process_time() - c) / args.threads
+        train_s += cpu if args.clock == "cpu" else time.perf_counter() - t
+        if logs is None:
+            rollbacks += 1
+        if run.step >= run.total_steps or train_s >= 60 * marks[0]:
+            m = evaluate_now(run, out / f"t{len(curve):02d}", scene, cfg.mesh_resolution)
+            m.update(minutes=train_s / 60, wall_minutes=wall_s / 60, steps=run.step)
+            curve.append(m)
+            print(f"| {label} | {m['minutes']:.2f} | {m['wall_minutes']:.2f} | {run.step} | "
+                  f"{100 * m['chamfer_rel']:.3f} | {m['normal_mae_deg']:.2f} | {m['mesh_s']:.1f} |",
+                  flush=True)  # fmt: skip
+            marks.pop(0)
+            if run.step >= run.total_steps:
+                break
+    peak = _peak_rss_mb()
+    record = {"scene": str(args.scene), "preset": args.preset, "overrides": args.set,
+              "label": label, "curve": curve, "rollbacks": rollbacks, "peak_rss_mb": peak,
+              "machine": platform.processor() or platform.machine(), "threads": args.threads,
+              "device": str(dev), "clock": args.clock,
+              "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+              "config": cfg.to_dict()}  # fmt: skip
+    if dev.type == "cuda":
+        record["gpu"] = torch.cuda.get_device_name(0)
+    tmp = out / "curve.json.tmp"
+    tmp.write_text(json.dumps(record, indent=1, default=str))
+    os.replace(tmp, out / "curve.json")
+    return 0
+
+
+def _peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+if __name__ == "__main__":
+    sys.exit(main())
