@@ -66,7 +66,8 @@ def _check_sizes(images: list[tuple[str, np.ndarray]]) -> tuple[int, int]:
         if img.shape != img0.shape:
             raise SceneError(
                 Path(name),
-                f"size {img.shape[::-1]} differs from {Path(name0).name}'s {img0.shape[::-1]} (W, H)",
+                f"size {img.shape[::-1]} differs from {Path(name0).name}'s "
+                f"{img0.shape[::-1]} (W, H)",
             )
     return img0.shape[1], img0.shape[0]
 

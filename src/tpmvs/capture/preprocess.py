@@ -123,12 +123,25 @@ def visible_images(
 def correct_extinction(
     images: np.ndarray, angles: np.ndarray, spec: CameraSpec
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Stokes ``(H, W, 3)`` with the polarizer's extinction ratio undone, and the
-    images an ideal polarizer would give at ``angles`` ``(H, W, A)``."""
-    from tpmvs.polarimetry import polarizer_images_from_stokes, stokes_from_polarizer_images
+    """Undo the polarizer's extinction ratio ``r`` (diattenuation ``d = (r-1)/(r+1)``).
 
-    stokes = stokes_from_polarizer_images(images, angles, spec.extinction_ratio)
-    return stokes, polarizer_images_from_stokes(stokes, angles)
+    A real polarizer passes ``½ (s0 + d (s1 cos 2α + s2 sin 2α))``; the ideal
+    images are ``s0/2 + (I - s0/2) / d``, which keeps what the Stokes model does
+    not explain (noise, misalignment) instead of replacing the measurements by
+    their fit. With an ideal polarizer (``r`` None) the images pass unchanged.
+
+    Returns:
+        Stokes ``(H, W, 3)`` and the ideal-polarizer images ``(H, W, A)``.
+    """
+    from tpmvs.polarimetry import stokes_from_polarizer_images
+
+    er = spec.extinction_ratio
+    stokes = stokes_from_polarizer_images(images, angles, er)
+    if er is None:
+        return stokes, images
+    d = (er - 1.0) / (er + 1.0)
+    half = 0.5 * stokes[..., :1]
+    return stokes, half + (images - half) / d
 
 
 class Undistorter:

@@ -198,7 +198,8 @@ def estimate_turntable(
     if len(missing) == len(found):
         raise SceneError(
             Path(images[0][0]).parent.parent,
-            f"no {board.dictionary} marker (ids {board.first_id}..) found in any of: {', '.join(missing)}",
+            f"no {board.dictionary} marker (ids {board.first_id}..) found in any of: "
+            f"{', '.join(missing)}",
         )
     if missing:
         raise SceneError(

@@ -1,0 +1,185 @@
+"""``tpmvs ingest`` end to end: synthetic captures (ground truth from the generator,
+a sphere traced in closed form through the written cameras), the real IMX250MZR
+frame as the visible modality of a one-view capture, and bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from tpmvs.capture import synthetic as S
+from tpmvs.capture.ingest import ingest_capture
+from tpmvs.cli.main import main
+from tpmvs.data.io import load_scene, validate_scene
+from tpmvs.errors import SceneError
+from tpmvs.geometry import pixel_grid, pixel_rays
+
+REAL = Path(__file__).resolve().parents[2] / "shared/data/polarization/camera_IMX250MZR.png"
+
+
+@pytest.fixture(scope="module")
+def synth(request, tmp_path_factory):
+    cache = getattr(request.config, "cache", None)
+    cache = cache.mkdir("tpmvs-capture") if cache else tmp_path_factory.mktemp("capture")
+    return S.cached_synthetic_capture(cache, n_views=6, n_calib=8, n_frames=2)
+
+
+@pytest.fixture(scope="module")
+def ingested(synth, tmp_path_factory):
+    work = tmp_path_factory.mktemp("ingest")
+    cap = shutil.copytree(synth[0], work / "capture")
+    code = main(["ingest", str(cap), str(work / "scene")])
+    assert code == 0
+    return cap, work / "scene", synth[1]
+
+
+def _sphere_truth(cam, center, radius):
+    """Mask, AoLP (= normal azimuth) and cos(zenith) of the sphere through ``cam``."""
+    o, d = pixel_rays(pixel_grid(cam.width, cam.height), cam.K, cam.R, cam.t)
+    oc = o - center
+    b = (d * oc).sum(-1)
+    disc = b**2 - ((oc**2).sum(-1) - radius**2)
+    hit = disc > 0
+    x = o + (-b - np.sqrt(np.maximum(disc, 0)))[..., None] * d
+    n_cam = ((x - center) / radius) @ cam.R.T
+    return hit, np.arctan2(n_cam[..., 1], n_cam[..., 0]) % np.pi, -(n_cam * (d @ cam.R.T)).sum(-1)
+
+
+def test_scene_is_valid_and_matches_truth(ingested):
+    _, scene_dir, truth = ingested
+    assert not [p for p in validate_scene(scene_dir) if p.severity == "error"]
+    scene = load_scene(scene_dir)
+    th = scene.thermal
+    assert (th.n_views, th.width, th.height) == (6, 320, 256)
+    er = float(truth["extinction_ratio"])
+    for i, cam in enumerate(th.cameras):
+        R_true, t_true = truth["R_thermal"][i], truth["t_thermal"][i]
+        dR = np.rad2deg(np.arccos(np.clip((np.trace(cam.R @ R_true.T) - 1) / 2, -1, 1)))
+        assert dR < 0.2
+        assert np.linalg.norm(cam.center - (-R_true.T @ t_true)) < 1.5e-3
+        hit, phi, cos_t = _sphere_truth(cam, truth["sphere_center"], float(truth["sphere_radius"]))
+        iou = (hit & th.masks[i]).sum() / (hit | th.masks[i]).sum()
+        assert iou > 0.98  # poses, stereo and undistortion together
+        inner = ndimage.binary_erosion(hit & th.masks[i], iterations=2)
+        s = th.stokes[i][inner]
+        # the polarizer's total transmission (1 + 1/er) stays in the counts
+        np.testing.assert_allclose(np.median(s[:, 0]), 3000 * (1 + 1 / er), rtol=0.01)
+        dolp = np.hypot(s[:, 1], s[:, 2]) / s[:, 0]
+        dolp_true = 0.2 * (1 - cos_t[inner] ** 2)
+        assert np.median(np.abs(dolp - dolp_true)) < 0.005
+        strong = dolp_true > 0.05
+        # uncorrected, the extinction ratio would scale DoLP by (er - 1)/(er + 1) = 0.935
+        np.testing.assert_allclose(np.median(dolp[strong] / dolp_true[strong]), 1.0, atol=0.02)
+        aolp = 0.5 * np.arctan2(s[strong, 2], s[strong, 1]) % np.pi
+        err = np.abs((aolp - phi[inner][strong] + np.pi / 2) % np.pi - np.pi / 2)
+        assert np.rad2deg(np.median(err)) < 1.0
+    c = np.linalg.solve(th.scale_mat, [*truth["sphere_center"], 1.0])[:3]
+    assert np.linalg.norm(c) + truth["sphere_radius"] / th.scale_mat[0, 0] < 1.0
+
+
+def test_extras_summary_and_contact_sheet(ingested):
+    cap, scene_dir, _ = ingested
+    rep = json.loads((scene_dir / "capture" / "ingest.json").read_text())
+    assert len(rep["turntable"]["angles_deg"]) == 6 and rep["turntable"]["rms_px"] < 0.5
+    sheet = cv2.imread(str(scene_dir / "capture" / "aolp_contact_sheet.png"))
+    assert sheet is not None and sheet.shape[0] >= 256 and sheet.max() > 0
+    cal = json.loads((cap / "calibration.json").read_text())
+    assert set(cal) >= {"thermal", "visible", "stereo"} and "rms_px" in cal["stereo"]
+
+
+def test_existing_scene_is_refused_then_kept_on_failure(ingested, tmp_path, capsys):
+    cap, scene_dir, _ = ingested
+    before = (scene_dir / "scene.json").read_bytes()
+    assert main(["ingest", str(cap), str(scene_dir)]) == 1
+    assert "--force" in capsys.readouterr().err
+    broken = shutil.copytree(cap, tmp_path / "broken")
+    for p in (broken / "views" / "002" / "thermal").glob("090_*"):
+        p.unlink()
+    with pytest.raises(SceneError, match=r"views/002/thermal.*angle 90"):
+        ingest_capture(broken, scene_dir, force=True)
+    assert (scene_dir / "scene.json").read_bytes() == before
+    assert len(list((scene_dir / "thermal" / "images").iterdir())) == 24
+
+
+def test_mixed_frame_sizes_name_the_file(ingested, tmp_path):
+    cap = shutil.copytree(ingested[0], tmp_path / "cap")
+    bad = cap / "views" / "001" / "thermal" / "045_1.tiff"
+    import tifffile
+
+    tifffile.imwrite(bad, np.zeros((240, 320), np.uint16))
+    with pytest.raises(SceneError, match=r"045_1\.tiff"):
+        ingest_capture(cap, tmp_path / "scene")
+    assert not (tmp_path / "scene").exists()
+
+
+def test_markers_of_another_dictionary_name_the_files(ingested, tmp_path):
+    cap = shutil.copytree(ingested[0], tmp_path / "cap")
+    meta = json.loads((cap / "capture.json").read_text())
+    meta["markers"]["dictionary"] = "DICT_APRILTAG_36h11"
+    (cap / "capture.json").write_text(json.dumps(meta))
+    with pytest.raises(SceneError, match=r"DICT_APRILTAG_36h11.*000/markers\.png"):
+        ingest_capture(cap, tmp_path / "scene")
+
+
+def test_calibrate_cli_writes_calibration(ingested, tmp_path, capsys):
+    out = tmp_path / "cal.json"
+    assert main(["calibrate", str(ingested[0]), "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "RMS" in printed and "stereo" in printed
+    cal = json.loads(out.read_text())
+    assert np.asarray(cal["thermal"]["K"]).shape == (3, 3) and len(cal["thermal"]["dist"]) == 5
+
+
+def _one_view_capture(root: Path, synth_root: Path, raw: np.ndarray) -> None:
+    """Thermal frames of the synthetic view 0, the real mosaic frame as visible."""
+    (root / "views" / "000").mkdir(parents=True)
+    shutil.copytree(synth_root / "views" / "000" / "thermal", root / "views/000/thermal")
+    shutil.copytree(synth_root / "shutter", root / "shutter")
+    (root / "views/000/visible").mkdir()
+    cv2.imwrite(str(root / "views/000/visible/000.png"), raw)
+    h, w = raw.shape[0] // 2, raw.shape[1] // 2
+    Kv = [[1400.0, 0, (w - 1) / 2], [0, 1400.0, (h - 1) / 2], [0, 0, 1]]
+    cal = json.loads((synth_root / "truth.json").read_text())
+    cam = {"K": cal["K_thermal"], "dist": cal["dist_thermal"], "width": 320, "height": 256}
+    rig = {
+        "format": "tpmvs-calibration/1",
+        "thermal": cam,
+        "visible": {"K": Kv, "dist": [0.0] * 5, "width": w, "height": h},
+        "stereo": {"R_s": cal["R_s"], "t_s": cal["t_s"]},
+    }
+    (root / "calibration.json").write_text(json.dumps(rig))
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = cal["R_visible"][0], cal["t_visible"][0]
+    meta = {
+        "format": "tpmvs-capture/1",
+        "views": 1,
+        "thermal": {"kind": "angles", "extinction_ratio": 30.0},
+        "visible": {"kind": "mosaic", "layout": "IMX250MZR", "bits": 8},
+        "poses": [pose.tolist()],
+        "bounding_sphere": {"center": cal["sphere_center"], "radius": 0.06},
+    }
+    (root / "capture.json").write_text(json.dumps(meta))
+
+
+@pytest.mark.skipif(not REAL.is_file(), reason=f"real IMX250MZR frame not found at {REAL}")
+def test_real_imx250mzr_frame_through_ingest(synth, tmp_path):
+    raw = cv2.imread(str(REAL), cv2.IMREAD_GRAYSCALE)
+    _one_view_capture(tmp_path / "cap", synth[0], raw)
+    assert main(["ingest", str(tmp_path / "cap"), str(tmp_path / "scene")]) == 0
+    vis = load_scene(tmp_path / "scene").visible
+    h, w = raw.shape[0] // 2, raw.shape[1] // 2
+    assert (vis.n_views, vis.width, vis.height) == (1, w, h) and vis.masks[0].any()
+    # naive oracle: the 2x2 super-pixel [[90, 45], [135, 0]], zero distortion
+    r = raw.astype(np.float64) / 255
+    i90, i45, i135, i0 = r[0::2, 0::2], r[0::2, 1::2], r[1::2, 0::2], r[1::2, 1::2]
+    np.testing.assert_allclose(vis.images[0], np.stack([i0, i45, i90, i135], -1), atol=1e-4)
+    s1 = vis.stokes[0][..., 1]
+    ok = np.isfinite(s1)
+    np.testing.assert_allclose(s1[ok], (i0 - i90)[ok], atol=2e-4)
