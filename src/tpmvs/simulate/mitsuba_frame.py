@@ -17,7 +17,9 @@ pixels only, so ``fx`` must equal ``fy`` and the skew must be zero.
 direction ``d``, the Stokes vector of the light travelling along ``w = -d`` in
 the right-handed basis ``(x_m, y_m, w)``, where ``x_m = normalize(d × up)``,
 ``up`` is the sensor's local +y (image up) in the world, and ``y_m = w × x_m``
-(the receiver's view, SPIE convention). On the optical axis ``x_m`` is the image
+(the receiver's view, SPIE convention). The integrator takes ``up`` from the
+scene's *first* sensor whatever sensor renders, so every scene built here holds
+exactly one sensor. On the optical axis ``x_m`` is the image
 +u axis and ``y_m`` the image -v axis (up): Mitsuba measures angles from +u
 towards *up*, SPEC §1 from +u towards *down*.
 
@@ -32,6 +34,12 @@ On the optical axis ``δ = 0`` and this is the plain flip ``s2' = -s2``; off axi
 ``δ`` grows as the product of the ray's horizontal and vertical slopes (1.3° at
 the corners of the default 612 × 512 visible camera, 12° at the corners of a 67°
 field of view), which is why it is applied per pixel.
+
+What the renderer gives is physics, not the MVAS rule: diffuse light leaves
+polarised in the plane of the normal and the ray, so its AoLP equals the SPEC's
+``φ = atan2(n_y, n_x)`` exactly on the optical axis and up to perspective terms
+of first order in the ray's angle to the axis elsewhere (a degree or so for an
+object in the middle of the default visible camera).
 """
 
 from __future__ import annotations
