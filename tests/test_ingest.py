@@ -71,6 +71,12 @@ def test_scene_is_valid_and_matches_truth(ingested):
         s = th.stokes[i][inner]
         # the polarizer's total transmission (1 + 1/er) stays in the counts
         np.testing.assert_allclose(np.median(s[:, 0]), 3000 * (1 + 1 / er), rtol=0.01)
+        # flat field divided out: an uncorrected 2 % gain pattern would give 2 %
+        assert s[:, 0].std() / s[:, 0].mean() < 0.012
+        bg = ~ndimage.binary_dilation(hit | th.masks[i], iterations=3)
+        bg[:20], bg[-20:], bg[:, :20], bg[:, -20:] = False, False, False, False
+        s0_bg = th.stokes[i][..., 0][bg]  # ambient 400 counts; fixed-pattern offsets gone
+        assert abs(s0_bg.mean() - 400 * (1 + 1 / er)) < 2 and s0_bg.std() < 25
         dolp = np.hypot(s[:, 1], s[:, 2]) / s[:, 0]
         dolp_true = 0.2 * (1 - cos_t[inner] ** 2)
         assert np.median(np.abs(dolp - dolp_true)) < 0.005

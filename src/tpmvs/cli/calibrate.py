@@ -27,6 +27,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _short(path: str) -> str:
+    p = Path(path)
+    return f"{p.parent.name}/{p.name}" if p.parent.name else p.name
+
+
 def format_calibration(cal: dict[str, Any]) -> list[str]:
     """Human-readable lines of a ``calibration.json`` dictionary."""
     import numpy as np
@@ -43,7 +48,7 @@ def format_calibration(cal: dict[str, Any]) -> list[str]:
             f"RMS {c['rms_px']:.3f} px over {len(c['per_image_rms_px'])} image(s)"
         )
         worst = sorted(c["per_image_rms_px"].items(), key=lambda kv: -kv[1])[:3]
-        lines.append("  worst: " + ", ".join(f"{Path(k).name} {v:.3f}px" for k, v in worst))
+        lines.append("  worst: " + ", ".join(f"{_short(k)} {v:.3f}px" for k, v in worst))
         if c["rejected"]:
             lines.append("  board not found in: " + ", ".join(c["rejected"]))
     s = cal.get("stereo")
