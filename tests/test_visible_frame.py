@@ -1,7 +1,8 @@
 """OpenCV → Mitsuba camera and Mitsuba → SPEC §1 Stokes frame (tpmvs.simulate.mitsuba_frame).
 
 Oracles: the OpenCV projection of tpmvs.geometry (rays and a rendered point),
-and the Fresnel equations for a smooth dielectric mirror under a uniform sky,
+an ideal linear polarizer turned by a known angle (Malus' law), and the Fresnel
+equations for a smooth dielectric mirror under a uniform sky,
 whose reflection is polarised perpendicular to the plane of incidence with
 DoLP = (Rs - Rp) / (Rs + Rp).
 """
@@ -161,6 +162,40 @@ def test_stokes_frame_dielectric_mirror(roll_deg: float) -> None:
     e_c = R @ np.cross(n, R.T @ np.array([0.0, 0.0, 1.0]))
     centre = aolp(s)[H // 2 - 1 : H // 2 + 1, W // 2 - 1 : W // 2 + 1]
     assert _angle_diff_deg(centre, np.arctan2(e_c[1], e_c[0]) % np.pi).max() < 2.0
+
+
+@pytest.mark.parametrize("beta_deg", [0.0, 30.0, 75.0, 120.0, 165.0])
+def test_stokes_frame_linear_polarizer(beta_deg: float) -> None:
+    """A sheet polarizer across the view, its transmission axis (the sheet's local x)
+    turned by β from +u towards +v: the light behind it has AoLP = β, DoLP = 1 and
+    half the sky's radiance (Malus). Checked near the axis only: Mitsuba's polarizer
+    is a normal-incidence element."""
+    from tpmvs.polarimetry import aolp, dolp
+
+    mf.require_mitsuba()
+    K = np.array([[40.0, 0, 15.5], [0, 40.0, 11.5], [0, 0, 1]])
+    cam = Camera(K=K, R=np.eye(3), t=np.zeros(3), width=32, height=24)  # world = camera
+    sheet = mi.ScalarTransform4f().translate([0, 0, 1.0]).rotate([0, 0, 1], beta_deg)
+    scene = mi.load_dict(
+        {
+            "type": "scene",
+            "integrator": {"type": "stokes", "nested": {"type": "path", "max_depth": 3}},
+            "sensor": mf.sensor_dict(cam, spp=4),
+            "sky": {"type": "constant", "radiance": {"type": "rgb", "value": [1.0] * 3}},
+            "sheet": {
+                "type": "rectangle",
+                "to_world": sheet.scale([5.0, 5.0, 1.0]),
+                "bsdf": {"type": "polarizer"},
+            },
+        }
+    )
+    mi.render(scene, spp=4, seed=0)
+    layers = dict(scene.sensors()[0].film().bitmap().split())
+    s_mi = np.stack([np.asarray(layers[f"S{k}"])[..., 1] for k in range(3)], -1)
+    s = mf.mitsuba_to_spec_stokes(s_mi, cam)[10:14, 14:18]  # rays within 3° of the axis
+    assert _angle_diff_deg(aolp(s), np.deg2rad(beta_deg)).max() < 0.5
+    np.testing.assert_allclose(dolp(s), 1.0, atol=1e-3)
+    np.testing.assert_allclose(s[..., 0], 0.5, rtol=0.05)
 
 
 def test_off_axis_frame_correction_is_a_rotation() -> None:
