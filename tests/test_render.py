@@ -186,8 +186,11 @@ def test_visibility_front_back_and_occluder():
 
     p = (-0.3 * n_front + 0.2 * n_front)[None]
     assert not bool(visibility(Two(), p, n_front[None], views)[0, 0])
-    assert bool(visibility(AnalyticSphere(0.2, (-0.3 * n_front).tolist()).double(), p,
-                           n_front[None], views)[0, 0])  # fmt: skip
+    assert bool(
+        visibility(
+            AnalyticSphere(0.2, (-0.3 * n_front).tolist()).double(), p, n_front[None], views
+        )[0, 0]
+    )
 
 
 def test_visibility_respects_image_and_mask():
@@ -213,3 +216,20 @@ def test_normal_maps_of_analytic_sphere():
         phi = np.arctan2(n_cam[:, 1], n_cam[:, 0]) % np.pi
         err = np.abs((phi - scene.thermal.aolp[i][inner] + np.pi / 2) % np.pi - np.pi / 2)
         assert err.max() < 1e-3
+
+
+def test_bilinear_matches_scipy():
+    from scipy.ndimage import map_coordinates
+
+    _, views = _scene_views(n_views=2)
+    g = torch.Generator().manual_seed(0)
+    maps = torch.rand(2, views.height, views.width, 1, generator=g, dtype=D)
+    uv = torch.rand(5, 2, 2, generator=g, dtype=D) * torch.tensor(
+        [views.width - 1, views.height - 1]
+    )
+    out = views.bilinear(maps, uv)
+    for i in range(2):
+        ref = map_coordinates(
+            maps[i, ..., 0].numpy(), [uv[:, i, 1].numpy(), uv[:, i, 0].numpy()], order=1
+        )
+        np.testing.assert_allclose(out[:, i, 0].numpy(), ref, atol=1e-12)

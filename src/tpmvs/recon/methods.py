@@ -106,6 +106,11 @@ class TSCMethod(Method):
         if modality.aolp is None:
             raise InputError("modality", f"{modality.name!r} has no AoLP maps")
         self.aolp = torch.as_tensor(modality.aolp, device=views.K.device, dtype=views.K.dtype)
+        m = views.masks.to(self.aolp.dtype)
+        # AoLP is an axis (mod π): interpolate the doubled-angle vector, in-mask only
+        self.doubled = torch.stack(
+            [m * torch.cos(2 * self.aolp), m * torch.sin(2 * self.aolp), m], -1
+        )
         self.weights = None
         if config.tsc_weighting == "reliability":
             self.weights = reliability_maps(modality, views, config.reliability_noise)
@@ -115,8 +120,16 @@ class TSCMethod(Method):
             )
 
     def observed_aolp(self, surface: Surface) -> torch.Tensor:
-        """``(M, V)`` AoLP at the projection of every surface point in every view."""
-        return self.views.lookup(self.aolp, surface.projection.flat)
+        """``(M, V)`` AoLP at the projection of every surface point in every view.
+
+        Bilinear in the doubled angle over the in-mask neighbours (nearest pixel
+        if the projection carries no sub-pixel ``uv``).
+        """
+        proj = surface.projection
+        if proj.uv is None:
+            return self.views.lookup(self.aolp, proj.flat)
+        c = self.views.bilinear(self.doubled, proj.uv.to(self.doubled.dtype))
+        return (0.5 * torch.atan2(c[..., 1], c[..., 0])) % torch.pi
 
     def loss(self, batch: PixelBatch, surface: Surface) -> dict[str, torch.Tensor]:
         phi = self.observed_aolp(surface)

@@ -134,6 +134,29 @@ class ViewSet:
         v = px[..., 1].clamp(0, self.height - 1)
         return v * self.width + u, inside
 
+    def bilinear(self, maps: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+        """Bilinear interpolation of per-view maps ``(V, H, W, C)`` at ``uv`` ``(M, V, 2)``.
+
+        Pixel centres sit at integer ``(u, v)`` (SPEC §1); coordinates are clamped
+        to the image. Returns ``(M, V, C)``.
+        """
+        V, H, W = self.n_views, self.height, self.width
+        u = uv[..., 0].clamp(0, W - 1)
+        v = uv[..., 1].clamp(0, H - 1)
+        u0 = u.floor().long().clamp(max=W - 2) if W > 1 else u.long() * 0
+        v0 = v.floor().long().clamp(max=H - 2) if H > 1 else v.long() * 0
+        fu, fv = (u - u0)[..., None], (v - v0)[..., None]
+        m = maps.reshape(V, H * W, -1)
+        vid = torch.arange(V, device=uv.device).expand_as(u0)
+        u1, v1 = (u0 + 1).clamp(max=W - 1), (v0 + 1).clamp(max=H - 1)
+
+        def at(vv, uu):
+            return m[vid, vv * W + uu]
+
+        top = at(v0, u0) * (1 - fu) + at(v0, u1) * fu
+        bottom = at(v1, u0) * (1 - fu) + at(v1, u1) * fu
+        return top * (1 - fv) + bottom * fv
+
     def lookup(self, maps: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
         """Values of per-view maps ``(V, H, W, ...)`` at flat pixel indices ``(M, V)``."""
         V = self.n_views

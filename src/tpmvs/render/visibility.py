@@ -38,10 +38,12 @@ class Projection:
     Attributes:
         flat: ``(M, V)`` nearest-pixel flat index ``v W + u``.
         in_view: ``(M, V)`` bool, in front of the camera, inside the image and mask.
+        uv: ``(M, V, 2)`` sub-pixel coordinates (column, row), or None.
     """
 
     flat: torch.Tensor
     in_view: torch.Tensor
+    uv: torch.Tensor | None = None
 
 
 def project_to_views(points: torch.Tensor, views: ViewSet) -> Projection:
@@ -51,7 +53,7 @@ def project_to_views(points: torch.Tensor, views: ViewSet) -> Projection:
         flat, inside = views.pixel_index(uv)
         in_view = inside & (depth > 0)
         in_view &= views.lookup(views.masks, flat)
-    return Projection(flat=flat, in_view=in_view)
+    return Projection(flat=flat, in_view=in_view, uv=uv)
 
 
 @torch.no_grad()
