@@ -126,6 +126,18 @@ def test_mixed_image_sizes_name_the_file(synth):
         calibrate_intrinsics(images, S.THERMAL_BOARD)
 
 
+def test_mosaic_cameras_detect_on_the_demosaiced_grey_image():
+    from tpmvs.capture.layout import CameraSpec
+    from tpmvs.capture.rig import grey_for_detection
+    from tpmvs.polarimetry import mosaic
+
+    img = np.random.default_rng(0).uniform(0, 255, (24, 32))
+    raw = mosaic(np.repeat(img[..., None], 4, axis=-1))  # unpolarized light
+    assert raw.shape == (48, 64)
+    grey = grey_for_detection(CameraSpec("visible", "mosaic"), raw)
+    np.testing.assert_allclose(grey, img)
+
+
 def test_bad_board_entry():
     with pytest.raises(InputError, match="kind"):
         BoardSpec.from_dict({"kind": "hexagons", "rows": 3, "cols": 4, "spacing_m": 0.1})

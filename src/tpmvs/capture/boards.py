@@ -66,6 +66,7 @@ class BoardSpec:
         return cls(kind, rows, cols, spacing, invert)
 
     def to_dict(self) -> dict[str, Any]:
+        """The ``capture.json`` entry of this board."""
         return {
             "kind": self.kind,
             "rows": self.rows,

@@ -40,6 +40,11 @@ class MarkerBoard:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any] | None) -> MarkerBoard:
+        """Build from the ``markers`` entry of ``capture.json`` (missing keys: defaults).
+
+        Raises:
+            InputError: if the entry is missing or names no OpenCV dictionary.
+        """
         if d is None:
             raise InputError(
                 "markers", "capture.json needs a 'markers' entry when poses are 'aruco'"
@@ -52,6 +57,7 @@ class MarkerBoard:
         return b
 
     def cv_board(self) -> cv2.aruco.GridBoard:
+        """The OpenCV board (ids ``first_id`` .. row by row)."""
         d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, self.dictionary))
         n = self.markers_x * self.markers_y
         ids = np.arange(self.first_id, self.first_id + n, dtype=np.int32)
