@@ -14,6 +14,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from tqdm import tqdm
 
 from tpmvs.capture.boards import BoardSpec, detect_board
 from tpmvs.errors import SceneError
@@ -78,7 +79,8 @@ def detect_all(
     """Detect ``boards[k]`` in image k; returns the names where it was found, their
     object points ``(P, 3)`` and image points ``(P, 2)``, and the other names."""
     found, objs, points, rejected = [], [], [], []
-    for (name, img), board in zip(images, boards, strict=True):
+    todo = zip(images, boards, strict=True)
+    for (name, img), board in tqdm(todo, "finding boards", len(images), leave=False, disable=None):
         pts = detect_board(img, board)
         if pts is None:
             rejected.append(name)

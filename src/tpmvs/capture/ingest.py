@@ -92,7 +92,9 @@ def _poses(
     return res.R, res.t, res
 
 
-def _thermal_poses(capture: Capture, rig: RigCalibration, R: np.ndarray, t: np.ndarray):
+def _thermal_poses(
+    capture: Capture, rig: RigCalibration, R: np.ndarray, t: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     if capture.visible is None:
         return R, t
     if rig.stereo is None:
@@ -105,6 +107,8 @@ def _thermal_poses(capture: Capture, rig: RigCalibration, R: np.ndarray, t: np.n
 def _modality_arrays(capture: Capture, rig: RigCalibration, name: str) -> tuple[np.ndarray, ...]:
     """``images (N,H,W,A)``, ``stokes (N,H,W,3)``, ``masks (N,H,W)``, ``angles (A,)``."""
     spec, cal = getattr(capture, name), getattr(rig, name)
+    if cal is None:
+        raise SceneError(capture.root / "calibration.json", f"has no {name} camera")
     und = P.Undistorter(cal.K, cal.dist, cal.width, cal.height)
     rad = P.load_radiometry(capture) if name == "thermal" else None
     imgs, stks, masks = [], [], []
