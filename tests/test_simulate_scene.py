@@ -124,6 +124,8 @@ def test_visible_hook_calls_the_renderer(monkeypatch, tmp_path):
     fake.visible_cameras, fake.render_visible = visible_cameras, render_visible
     fake.VISIBLE_F_PX, fake.VISIBLE_WIDTH = 1000.0, 612
     monkeypatch.setitem(sys.modules, "tpmvs.simulate.visible", fake)
+    # once the real module was imported, `from tpmvs.simulate import visible` reads the attribute
+    monkeypatch.setattr(sys.modules["tpmvs.simulate"], "visible", fake, raising=False)
     cfg = dataclasses.replace(CFG, visible=True, material="glass", n_views=1, visible_size=(40, 32))
     scene = simulate_scene(load_object("sphere"), tmp_path / "v", cfg, progress=False)
     assert calls["material"] == "glass" and calls["baseline"][0] == -0.05
