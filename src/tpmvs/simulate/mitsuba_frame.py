@@ -19,9 +19,8 @@ the right-handed basis ``(x_m, y_m, w)``, where ``x_m = normalize(d × up)``,
 ``up`` is the sensor's local +y (image up) in the world, and ``y_m = w × x_m``
 (the receiver's view, SPIE convention). The integrator takes ``up`` from the
 scene's *first* sensor whatever sensor renders, so every scene built here holds
-exactly one sensor. On the optical axis ``x_m`` is the image
-+u axis and ``y_m`` the image -v axis (up): Mitsuba measures angles from +u
-towards *up*, SPEC §1 from +u towards *down*.
+exactly one sensor. On the optical axis ``x_m`` is the image +u axis and ``y_m``
+the image -v axis: Mitsuba measures angles from +u towards up, SPEC §1 towards down.
 
 The SPEC frame used here, for every pixel, is ``x_s = normalize(e_u - (e_u·d) d)``
 (the camera x axis projected onto the plane perpendicular to the ray) and
