@@ -6,6 +6,7 @@ frame as the visible modality of a one-view capture, and bad input.
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -21,14 +22,20 @@ from tpmvs.data.io import load_scene, validate_scene
 from tpmvs.errors import SceneError
 from tpmvs.geometry import pixel_grid, pixel_rays
 
-REAL = Path(__file__).resolve().parents[2] / "shared/data/polarization/camera_IMX250MZR.png"
+SHARED = Path(os.environ.get("TPMVS_SHARED", Path(__file__).resolve().parents[2] / "shared"))
+REAL = SHARED / "data" / "polarization" / "camera_IMX250MZR.png"
+
+
+def _cache(request, tmp_path_factory):
+    cache = getattr(request.config, "cache", None)
+    return cache.mkdir("tpmvs-capture") if cache else tmp_path_factory.mktemp("capture")
 
 
 @pytest.fixture(scope="module")
 def synth(request, tmp_path_factory):
-    cache = getattr(request.config, "cache", None)
-    cache = cache.mkdir("tpmvs-capture") if cache else tmp_path_factory.mktemp("capture")
-    return S.cached_synthetic_capture(cache, n_views=6, n_calib=8, n_frames=2)
+    return S.cached_synthetic_capture(
+        _cache(request, tmp_path_factory), n_views=6, n_calib=8, n_frames=2
+    )
 
 
 @pytest.fixture(scope="module")
@@ -189,3 +196,28 @@ def test_real_imx250mzr_frame_through_ingest(synth, tmp_path):
     s1 = vis.stokes[0][..., 1]
     ok = np.isfinite(s1)
     np.testing.assert_allclose(s1[ok], (i0 - i90)[ok], atol=2e-4)
+
+
+def test_polarization_camera_markers_and_visible_modality(request, tmp_path_factory, tmp_path):
+    """A mosaic visible camera: calibrated, posed and written at demosaiced size."""
+    cap, truth = S.cached_synthetic_capture(
+        _cache(request, tmp_path_factory), n_views=3, n_calib=4, n_frames=1, visible_kind="mosaic"
+    )
+    assert cv2.imread(str(cap / "views/000/visible/000.png"), 0).shape == (960, 1280)
+    cap = shutil.copytree(cap, tmp_path / "cap")
+    ingest_capture(cap, tmp_path / "scene")
+    scene = load_scene(tmp_path / "scene")
+    vis, th = scene.visible, scene.thermal
+    assert (vis.n_views, vis.width, vis.height) == (3, 640, 480) and vis.masks.any(
+        axis=(1, 2)
+    ).all()
+    np.testing.assert_allclose(vis.cameras[0].K, truth["K_visible"], rtol=0.01, atol=3.0)
+    cal = json.loads((cap / "calibration.json").read_text())["stereo"]
+    for i in range(3):
+        R, center = truth["R_visible"][i], -truth["R_visible"][i].T @ truth["t_visible"][i]
+        dR = np.rad2deg(np.arccos(np.clip((np.trace(vis.cameras[i].R @ R.T) - 1) / 2, -1, 1)))
+        assert dR < 0.2 and np.linalg.norm(vis.cameras[i].center - center) < 1.5e-3
+        # thermal = stereo extrinsics composed with the visible pose, in the written scene
+        np.testing.assert_allclose(
+            th.cameras[i].R, np.asarray(cal["R_s"]) @ vis.cameras[i].R, atol=1e-9
+        )

@@ -65,8 +65,12 @@ def _finish(
     return cv2.GaussianBlur(img, (0, 0), blur) + rng.normal(0, sigma, img.shape)
 
 
-def _save(path: Path, img: np.ndarray, tiff: bool) -> None:
+def _save(path: Path, img: np.ndarray, tiff: bool, mosaic: bool = False) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
+    if mosaic:  # unpolarized light on a polarization sensor: one value per super-pixel
+        from tpmvs.polarimetry import mosaic as to_mosaic
+
+        img = to_mosaic(np.repeat(np.clip(img, 0, 255).round()[..., None], 4, axis=-1))
     if tiff:
         import tifffile
 
@@ -91,7 +95,12 @@ def _partial_polarizer(stokes: np.ndarray, alpha: float, er: float) -> np.ndarra
 
 
 def make_synthetic_capture(
-    root: str | Path, n_views: int = 6, n_calib: int = 6, n_frames: int = 3, seed: int = 0
+    root: str | Path,
+    n_views: int = 6,
+    n_calib: int = 6,
+    n_frames: int = 3,
+    seed: int = 0,
+    visible_kind: str = "intensity",
 ) -> dict[str, Any]:
     """Write a synthetic capture folder and return its ground truth.
 
@@ -101,6 +110,9 @@ def make_synthetic_capture(
         n_calib: board images per camera and stereo pairs.
         n_frames: raw frames per polarizer angle.
         seed: random seed (poses, noise, fixed-pattern offsets).
+        visible_kind: ``"intensity"`` (grey camera, ``markers.png`` per view) or
+            ``"mosaic"`` (an IMX250MZR-type camera: raw 1280×960 mosaics, 640×480
+            after demosaicing; the marker view is its frame ``visible/000.png``).
 
     Returns:
         ``K_thermal``, ``dist_thermal``, ``K_visible``, ``dist_visible``, ``R_s``,
@@ -111,6 +123,7 @@ def make_synthetic_capture(
     """
     root = Path(root)
     rng = np.random.default_rng(seed)
+    mos = visible_kind == "mosaic"
     gt, gv = SampleGrid(K_T, D_T, 320, 256), SampleGrid(K_V, D_V, 640, 480)
     ttex, vtex = board_texture(THERMAL_BOARD, PPM, 0.02), board_texture(VISIBLE_BOARD, PPM, 0.02)
     for k in range(n_calib):
@@ -118,10 +131,10 @@ def make_synthetic_capture(
         _save(root / f"calibration/thermal/{k:03d}.tiff", _thermal_board(gt, ttex, R, t, rng), True)
         R, t = _board_pose(rng, VISIBLE_BOARD, 0.6)
         img = 30 + 190 * render_texture(gv, vtex[0], vtex[1], PPM, R, t, outside=0.6)
-        _save(root / f"calibration/visible/{k:03d}.png", _finish(img, rng, 2.0), False)
+        _save(root / f"calibration/visible/{k:03d}.png", _finish(img, rng, 2.0), False, mos)
         R, t = _board_pose(rng, THERMAL_BOARD, 0.62, tilt=0.35)  # both cameras see it whole
         img = 20 + 200 * render_texture(gv, ttex[0], ttex[1], PPM, R, t, outside=0.3)  # holes dark
-        _save(root / f"calibration/stereo/{k:03d}_visible.png", _finish(img, rng, 2.0), False)
+        _save(root / f"calibration/stereo/{k:03d}_visible.png", _finish(img, rng, 2.0), False, mos)
         img = _thermal_board(gt, ttex, R_S @ R, R_S @ t + T_S, rng)
         _save(root / f"calibration/stereo/{k:03d}_thermal.tiff", img, True)
 
@@ -152,7 +165,8 @@ def make_synthetic_capture(
         truth["R_thermal"].append(Rt), truth["t_thermal"].append(tt)
         truth["board_R"].append(Ri @ R_wb), truth["board_t"].append(Ri @ o_b + t0)
         img = render_texture(gv, mtex[0], mtex[1], PPM, Ri @ R_wb, Ri @ o_b + t0, outside=0.45)
-        _save(root / f"views/{i:03d}/markers.png", _finish(25 + 210 * img, rng, 2.0), False)
+        name = "visible/000.png" if mos else "markers.png"
+        _save(root / f"views/{i:03d}/{name}", _finish(25 + 210 * img, rng, 2.0), False, mos)
         stokes, _ = render_sphere_stokes(gt, Rt, tt, SPHERE[0], SPHERE[1], 3000.0, 400.0)
         truth["stokes_thermal"].append(stokes)
         for a in angles:
@@ -174,7 +188,7 @@ def make_synthetic_capture(
             "image_units": "counts",
             "calibration_board": THERMAL_BOARD.to_dict(),
         },
-        "visible": {"kind": "intensity", "calibration_board": VISIBLE_BOARD.to_dict()},
+        "visible": {"kind": visible_kind, "calibration_board": VISIBLE_BOARD.to_dict(), "bits": 8},
         "stereo_board": THERMAL_BOARD.to_dict(),
         "markers": MARKERS.__dict__,
         "poses": "aruco",
