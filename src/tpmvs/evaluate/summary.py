@@ -25,7 +25,7 @@ def pick_views(n_views: int, k: int = 3) -> list[int]:
     """``k`` views spread evenly over the turntable (all of them if fewer)."""
     if n_views <= k:
         return list(range(n_views))
-    return [int(round(i * n_views / k)) % n_views for i in range(k)]
+    return [round(i * n_views / k) % n_views for i in range(k)]
 
 
 def shade(normals_world: np.ndarray, light_cam: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -162,8 +162,9 @@ th{{text-align:left;padding-right:2em}} img{{max-width:100%}}</style></head>
 <a href="{rel}/metrics.json">metrics.json</a>, <a href="{rel}/config.json">config.json</a>,
 <a href="{rel}/normals/compare.png">normals/compare.png</a>, error maps in
 <code>{html.escape(rel)}/eval/</code>.</p>
-<details><summary>metrics.json</summary><pre>{html.escape(json.dumps(metrics, indent=1,
-default=str)[:20000])}</pre></details>
+<details><summary>metrics.json</summary><pre>{
+        html.escape(json.dumps(metrics, indent=1, default=str)[:20000])
+    }</pre></details>
 </body></html>
 """
     path = out_dir / "report.html"
