@@ -73,13 +73,15 @@ def test_scene_is_valid_and_matches_truth(ingested):
         assert np.linalg.norm(cam.center - (-R_true.T @ t_true)) < 1.5e-3
         hit, phi, cos_t = _sphere_truth(cam, truth["sphere_center"], float(truth["sphere_radius"]))
         iou = (hit & th.masks[i]).sum() / (hit | th.masks[i]).sum()
-        assert iou > 0.98  # poses, stereo and undistortion together
+        assert iou > 0.99  # poses, stereo and undistortion together (0.98 without undistortion)
+        shift = np.subtract(ndimage.center_of_mass(th.masks[i]), ndimage.center_of_mass(hit))
+        assert np.abs(shift).max() < 0.25  # px; skipping undistortion shifts it by ~0.5
         inner = ndimage.binary_erosion(hit & th.masks[i], iterations=2)
         s = th.stokes[i][inner]
         # the polarizer's total transmission (1 + 1/er) stays in the counts
         np.testing.assert_allclose(np.median(s[:, 0]), 3000 * (1 + 1 / er), rtol=0.01)
-        # flat field divided out: an uncorrected 2 % gain pattern would give 2 %
-        assert s[:, 0].std() / s[:, 0].mean() < 0.012
+        # flat field divided out: 0.2 % here, 1.5 % with the gain pattern left in
+        assert s[:, 0].std() / s[:, 0].mean() < 0.006
         bg = ~ndimage.binary_dilation(hit | th.masks[i], iterations=3)
         bg[:20], bg[-20:], bg[:, :20], bg[:, -20:] = False, False, False, False
         s0_bg = th.stokes[i][..., 0][bg]  # ambient 400 counts; fixed-pattern offsets gone

@@ -170,11 +170,13 @@ def make_synthetic_capture(
         stokes, _ = render_sphere_stokes(gt, Rt, tt, SPHERE[0], SPHERE[1], 3000.0, 400.0)
         truth["stokes_thermal"].append(stokes)
         for a in angles:
-            clean = offset + gain * _partial_polarizer(stokes, np.deg2rad(a), er)
+            # optics blur the scene; offset and gain are the sensor's, per pixel
+            optical = cv2.GaussianBlur(_partial_polarizer(stokes, np.deg2rad(a), er), (0, 0), 0.5)
+            clean = offset + gain * optical
             for k in range(n_frames):
                 _save(
                     root / f"views/{i:03d}/thermal/{a:03d}_{k}.tiff",
-                    _finish(clean, rng, 8.0, 0.5),
+                    clean + rng.normal(0, 8.0, clean.shape),
                     True,
                 )
     meta = {
