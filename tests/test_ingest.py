@@ -150,6 +150,10 @@ def test_calibrate_cli_writes_calibration(ingested, tmp_path, capsys):
     assert "RMS" in printed and "stereo" in printed
     cal = json.loads(out.read_text())
     assert np.asarray(cal["thermal"]["K"]).shape == (3, 3) and len(cal["thermal"]["dist"]) == 5
+    out.write_text("{}")  # a previous file is kept, not lost
+    assert main(["calibrate", str(ingested[0]), "--out", str(out)]) == 0
+    assert (tmp_path / "cal.json.bak").read_text() == "{}"
+    assert json.loads(out.read_text())["thermal"] == cal["thermal"]
 
 
 def _one_view_capture(root: Path, synth_root: Path, raw: np.ndarray) -> None:

@@ -78,6 +78,11 @@ def run(args: argparse.Namespace) -> int:
     for w in caught:
         print(f"warning: {w.message}")
     out = args.out or capture.root / "calibration.json"
+    if out.is_file():  # keep the previous calibration rather than lose it
+        import shutil
+
+        shutil.copy2(out, out.with_name(out.name + ".bak"))
+        print(f"kept the previous {out.name} as {out.name}.bak")
     save_calibration(out, rig)
     for line in format_calibration(calibration_to_dict(rig)):
         print(line)
