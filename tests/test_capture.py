@@ -76,6 +76,25 @@ def test_detection_matches_projected_board_points(board, hot, grid):
     assert np.abs(pts - uv).max() < 0.35
 
 
+def test_circles_found_on_a_board_with_a_heater_hot_spot():
+    import cv2
+
+    grid = SampleGrid(S.K_T, S.D_T, 320, 256, ss=2)
+    tex, margin = board_texture(S.THERMAL_BOARD, S.PPM, 0.02)
+    v, u = np.mgrid[0:256, 0:320]
+    hot = np.exp(-((u - 100) ** 2 + (v - 90) ** 2) / (2 * 70**2))
+    rng = np.random.default_rng(3)
+    for _ in range(6):
+        R, t = S._board_pose(rng, S.THERMAL_BOARD, 0.62)
+        holes = 1 - render_texture(grid, tex, margin, S.PPM, R, t, outside=1.0)
+        raw = S._finish(7200 + 1500 * hot + 600 * holes * (0.5 + hot), rng, 12.0)
+        pts = detect_board(raw, S.THERMAL_BOARD)
+        assert pts is not None
+        obj = S.THERMAL_BOARD.object_points()
+        uv = cv2.projectPoints(obj, cv2.Rodrigues(R)[0], t, S.K_T, S.D_T)[0][:, 0]
+        assert np.abs(pts - uv).max() < 0.5  # the gradient biases blob centres a little
+
+
 def test_intrinsics_within_one_percent(synth, rig):
     _, truth = synth
     for cal, K in ((rig.thermal, truth["K_thermal"]), (rig.visible, truth["K_visible"])):

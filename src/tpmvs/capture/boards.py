@@ -11,7 +11,8 @@ Three kinds, as ``capture.json`` names them:
 Board coordinates: x along a row, y down the rows, z = 0 on the board, in metres.
 A heated pegboard seen in the thermal band shows *hot* (bright) holes; OpenCV's
 blob detector looks for dark blobs, so ``invert="auto"`` tries the image as it
-is and then inverted.
+is and then inverted; where the heater leaves a hot spot, the search is repeated
+on the image with its smooth background subtracted.
 """
 
 from __future__ import annotations
@@ -112,6 +113,14 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     return out.round().astype(np.uint8)
 
 
+def flatten_background(image: np.ndarray) -> np.ndarray:
+    """Grey image minus its smooth background (Gaussian of a 16th of the image size),
+    stretched to uint8: evens out a heater's hot spot across a thermal board."""
+    img = np.asarray(image, dtype=np.float32)
+    sigma = max(img.shape) / 16.0
+    return to_uint8(img - cv2.GaussianBlur(img, (0, 0), sigma))
+
+
 def _find_circles(gray: np.ndarray, board: BoardSpec) -> np.ndarray | None:
     flags = (
         cv2.CALIB_CB_ASYMMETRIC_GRID
@@ -169,4 +178,7 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> np.ndarray | None:
     gray = to_uint8(image)
     if board.kind == "checkerboard":
         return _find_checkerboard(gray, board)
-    return _find_circles(gray, board)
+    found = _find_circles(gray, board)
+    if found is None:  # uneven heating: try again on the background-flattened image
+        found = _find_circles(flatten_background(image), board)
+    return found
