@@ -38,6 +38,9 @@ class TrainConfig:
     """Pixels per iteration, drawn from all views."""
     pixel_sampling: str = "uniform"
     """``uniform`` over all pixels, or ``mask``: ``mask_fraction`` from inside masks."""
+    sample_domain: str = "image"
+    """Where uniform pixels come from: the whole ``image`` or the ``sphere``'s footprint
+    (pixels whose rays meet the unit sphere; the others carry no signal)."""
     mask_fraction: float = 0.5
     """Share of in-mask pixels for ``pixel_sampling="mask"``."""
     lr: float = 1e-3
@@ -139,6 +142,7 @@ _SMALL = TrainConfig(
     steps_per_epoch=20,
     batch_pixels=512,
     pixel_sampling="mask",
+    sample_domain="sphere",
     lr_final_factor=0.3,
     silhouette_every=6,
     alpha_every=6,

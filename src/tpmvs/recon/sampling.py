@@ -16,9 +16,18 @@ class PixelSampler:
             each batch from inside the masks, the rest uniform.
         mask_fraction: see ``mode``.
         seed: seed of the private generator (its state is checkpointed).
+        domain: ``(V, H, W)`` bool pixels the uniform share is drawn from
+            (default: all); e.g. the pixels whose rays meet the unit sphere.
     """
 
-    def __init__(self, masks: torch.Tensor, mode: str, mask_fraction: float, seed: int) -> None:
+    def __init__(
+        self,
+        masks: torch.Tensor,
+        mode: str,
+        mask_fraction: float,
+        seed: int,
+        domain: torch.Tensor | None = None,
+    ) -> None:
         if mode not in ("uniform", "mask"):
             raise InputError("pixel_sampling", f"use 'uniform' or 'mask', got {mode!r}")
         if not 0 <= mask_fraction <= 1:
@@ -27,12 +36,18 @@ class PixelSampler:
         self.n_views, self.n_pix = m.shape
         self.mode, self.fraction = mode, mask_fraction
         self.inside = m.reshape(-1).nonzero().squeeze(1)
+        self.domain = None
+        if domain is not None:
+            self.domain = (domain.detach().cpu().reshape(-1) | m.reshape(-1)).nonzero().squeeze(1)
         self.gen = torch.Generator().manual_seed(int(seed))
 
     def sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """``n`` samples: ``(view_ids (n,), flat (n,))`` long CPU tensors."""
         n_in = round(n * self.fraction) if self.mode == "mask" else 0
-        g = torch.randint(0, self.n_views * self.n_pix, (n - n_in,), generator=self.gen)
+        if self.domain is None:
+            g = torch.randint(0, self.n_views * self.n_pix, (n - n_in,), generator=self.gen)
+        else:
+            g = self.domain[torch.randint(0, self.domain.numel(), (n - n_in,), generator=self.gen)]
         if n_in:
             pick = torch.randint(0, self.inside.numel(), (n_in,), generator=self.gen)
             g = torch.cat([self.inside[pick], g])

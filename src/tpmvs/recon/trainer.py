@@ -10,6 +10,7 @@ from __future__ import annotations
 import copy
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,12 +30,14 @@ from tpmvs.recon.sampling import PixelSampler
 from tpmvs.recon.step import training_losses
 from tpmvs.recon.validate import validate_modality
 from tpmvs.render.normal_maps import render_normal_maps
+from tpmvs.render.tracing import sphere_chord
 from tpmvs.render.views import ViewSet
 
 
 @dataclass
 class ReconResult:
-    """What :func:`reconstruct` produced."""
+    """What :func:`reconstruct` produced (``wall_s``: whole call; ``train_s``:
+    training only, without callbacks and mesh extraction)."""
 
     out_dir: Path
     mesh_path: Path | None
@@ -45,6 +48,7 @@ class ReconResult:
     wall_s: float
     history: list[dict[str, float]] = field(default_factory=list)
     rollbacks: int = 0
+    train_s: float = 0.0
 
 
 def resolve_device(name: str) -> torch.device:
@@ -58,6 +62,18 @@ def resolve_device(name: str) -> torch.device:
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise InputError("device", "cuda requested but torch sees no CUDA device")
     return dev
+
+
+def sphere_footprint(views: ViewSet) -> torch.Tensor:
+    """``(V, H, W)`` bool: pixels whose rays meet the unit sphere."""
+    H, W = views.height, views.width
+    v, u = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
+    uv = torch.stack([u, v], -1).reshape(-1, 2).to(views.K)
+    out = []
+    for i in range(views.n_views):
+        o, d = views.rays(torch.full((H * W,), i, device=uv.device), uv)
+        out.append(sphere_chord(o, d)[2].reshape(H, W))
+    return torch.stack(out)
 
 
 class Run:
@@ -78,8 +94,13 @@ class Run:
         self.modules = {"field": self.field, "extras": self.extras}
         params = list(self.field.parameters()) + list(self.extras.parameters())
         self.optim = torch.optim.Adam(params, lr=cfg.lr)
+        domain = None
+        if cfg.sample_domain == "sphere":
+            domain = sphere_footprint(self.views)
+        elif cfg.sample_domain != "image":
+            raise InputError("sample_domain", f"use 'image' or 'sphere', got {cfg.sample_domain!r}")
         self.sampler = PixelSampler(
-            self.views.masks, cfg.pixel_sampling, cfg.mask_fraction, cfg.seed
+            self.views.masks, cfg.pixel_sampling, cfg.mask_fraction, cfg.seed, domain
         )
         self.steps_per_epoch = cfg.steps_per_epoch or self.views.n_views
         self.total_steps = cfg.epochs * self.steps_per_epoch
@@ -143,7 +164,11 @@ class Run:
 
 
 def reconstruct(
-    scene: Scene, out_dir: Path | str, config: TrainConfig, resume: bool = False
+    scene: Scene,
+    out_dir: Path | str,
+    config: TrainConfig,
+    resume: bool = False,
+    callback: Callable[[int, float, SDFField], None] | None = None,
 ) -> ReconResult:
     """Train ``config.method`` on ``scene`` and write the run folder ``out_dir``.
 
@@ -152,6 +177,9 @@ def reconstruct(
         out_dir: run folder (created).
         config: resolved :class:`TrainConfig`.
         resume: continue from ``out_dir/checkpoints/latest.pt``.
+        callback: called as ``callback(step, train_seconds, field)`` after every
+            logged step (benchmarks snapshot meshes there); its own time is not
+            counted in ``train_seconds`` nor against ``max_minutes``.
 
     Returns:
         :class:`ReconResult`. On Ctrl-C a checkpoint is written, then
@@ -182,6 +210,11 @@ def reconstruct(
     snap = Snapshot()
     snap.take(run.modules, run.optim)
     last_ckpt = time.monotonic()
+    paused = [0.0]  # seconds spent in the callback
+
+    def clock() -> float:
+        return time.monotonic() - t0 - paused[0]
+
     bar = tqdm(
         total=run.total_steps,
         initial=run.step,
@@ -191,7 +224,7 @@ def reconstruct(
     )
     try:
         while run.step < run.total_steps:
-            if config.max_minutes is not None and time.monotonic() - t0 > 60 * config.max_minutes:
+            if config.max_minutes is not None and clock() > 60 * config.max_minutes:
                 break
             logs = run.train_step()
             if logs is None:
@@ -202,6 +235,7 @@ def reconstruct(
             bar.update(1)
             if run.step % config.log_every == 0 or run.step == run.total_steps:
                 logs["step"] = run.step
+                logs["train_s"] = clock()
                 history.append(logs)
                 bar.set_postfix(
                     {k: f"{logs[k]:.3g}" for k in ("tsc", "silhouette", "eikonal") if k in logs}
@@ -210,6 +244,10 @@ def reconstruct(
                     for k, v in logs.items():
                         writer.add_scalar(f"train/{k}", v, run.step)
                 snap.take(run.modules, run.optim)
+                if callback is not None:
+                    tc = time.monotonic()
+                    callback(run.step, clock(), run.field)
+                    paused[0] += time.monotonic() - tc
             if time.monotonic() - last_ckpt > 60 * config.checkpoint_minutes:
                 save_checkpoint(ckpt, run.state())
                 last_ckpt = time.monotonic()
@@ -220,6 +258,7 @@ def reconstruct(
         bar.close()
         if writer is not None:
             writer.close()
+    train_s = clock()
     save_checkpoint(ckpt, run.state())
     atomic_write_bytes(out / "history.json", json.dumps(history).encode())
     mesh_path = _finish(run, out, config)
@@ -231,6 +270,7 @@ def reconstruct(
         field=run.field,
         steps=run.step,
         wall_s=time.monotonic() - t0,
+        train_s=train_s,
         history=history,
         rollbacks=rollbacks,
     )
