@@ -163,6 +163,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     batch_pixels=2048,
     pixel_sampling="mask",
     mask_fraction=0.75,
+    sample_domain="sphere",
     lr=5e-3,
     lr_final_factor=0.1,
     silhouette_every=8,
