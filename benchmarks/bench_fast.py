@@ -30,11 +30,11 @@ import torch
 
 
 def parse_value(text: str):
-    """``"1e-3"`` -> 1e-3, ``"true"`` -> True, ``"none"`` -> None, else the string."""
+    """``"1e-3"`` -> 1e-3, ``"true"`` -> True, ``"null"`` -> None, else the string."""
     low = text.lower()
     if low in ("true", "false"):
         return low == "true"
-    if low == "none":
+    if low == "null":
         return None
     for cast in (int, float):
         try:
