@@ -92,7 +92,7 @@ def test_circles_found_on_a_board_with_a_heater_hot_spot():
         assert pts is not None
         obj = S.THERMAL_BOARD.object_points()
         uv = cv2.projectPoints(obj, cv2.Rodrigues(R)[0], t, S.K_T, S.D_T)[0][:, 0]
-        assert np.abs(pts - uv).max() < 0.5  # the gradient biases blob centres a little
+        assert np.abs(pts - uv).max() < 0.35  # 0.7 px if searched without flattening
 
 
 def test_intrinsics_within_one_percent(synth, rig):

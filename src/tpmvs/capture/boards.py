@@ -11,8 +11,9 @@ Three kinds, as ``capture.json`` names them:
 Board coordinates: x along a row, y down the rows, z = 0 on the board, in metres.
 A heated pegboard seen in the thermal band shows *hot* (bright) holes; OpenCV's
 blob detector looks for dark blobs, so ``invert="auto"`` tries the image as it
-is and then inverted; where the heater leaves a hot spot, the search is repeated
-on the image with its smooth background subtracted.
+is and then inverted. Where the heater leaves a hot spot (a background that varies
+more than half the hole contrast), the search runs first on the image minus its
+median background: the gradient would otherwise pull blob centres by ~0.5 px.
 """
 
 from __future__ import annotations
@@ -113,12 +114,31 @@ def to_uint8(image: np.ndarray) -> np.ndarray:
     return out.round().astype(np.uint8)
 
 
-def flatten_background(image: np.ndarray) -> np.ndarray:
-    """Grey image minus its smooth background (Gaussian of a 16th of the image size),
-    stretched to uint8: evens out a heater's hot spot across a thermal board."""
+def _background(image: np.ndarray) -> np.ndarray:
+    """Smooth background of a board image: a median over windows of about a ninth
+    of the image size (holes cover well under half of any such window)."""
+    from scipy import ndimage
+
     img = np.asarray(image, dtype=np.float32)
-    sigma = max(img.shape) / 16.0
-    return to_uint8(img - cv2.GaussianBlur(img, (0, 0), sigma))
+    f = 80.0 / max(img.shape)  # the median runs on an ~80-pixel-wide copy: fast
+    small = cv2.resize(img, None, fx=f, fy=f, interpolation=cv2.INTER_AREA)
+    bg = ndimage.median_filter(small, size=9, mode="nearest")
+    return cv2.resize(cv2.GaussianBlur(bg, (0, 0), 1.0), img.shape[::-1])
+
+
+def _circle_candidates(image: np.ndarray) -> list[np.ndarray]:
+    """uint8 images to search for circles in: the stretched image and the image
+    minus its background, the latter first where the plate is unevenly heated
+    (background range above half the hole contrast)."""
+    img = np.asarray(image, dtype=np.float32)
+    if img.ndim == 3:
+        img = img.mean(axis=2)
+    bg = _background(img)
+    flat = img - bg
+    lo, hi = np.percentile(flat, [1, 99])
+    blo, bhi = np.percentile(bg, [1, 99])
+    both = [to_uint8(img), to_uint8(flat)]
+    return both[::-1] if (bhi - blo) > 0.5 * (hi - lo) else both
 
 
 def _find_circles(gray: np.ndarray, board: BoardSpec) -> np.ndarray | None:
@@ -175,10 +195,10 @@ def detect_board(image: np.ndarray, board: BoardSpec) -> np.ndarray | None:
         ``(rows*cols, 2)`` float32 pixel coordinates ``(u, v)`` in the order of
         :meth:`BoardSpec.object_points`, or None where the board is not found.
     """
-    gray = to_uint8(image)
     if board.kind == "checkerboard":
-        return _find_checkerboard(gray, board)
-    found = _find_circles(gray, board)
-    if found is None:  # uneven heating: try again on the background-flattened image
-        found = _find_circles(flatten_background(image), board)
-    return found
+        return _find_checkerboard(to_uint8(image), board)
+    for gray in _circle_candidates(image):
+        found = _find_circles(gray, board)
+        if found is not None:
+            return found
+    return None
