@@ -220,6 +220,12 @@ def test_view_without_markers_is_named(synth, rig):
         estimate_turntable(images, S.MARKERS, rig.visible.K, rig.visible.dist)
 
 
+def test_views_that_do_not_turn_are_refused(synth, rig):
+    images = _markers(synth)[:1] * 3
+    with pytest.raises(SceneError, match="turned only"):
+        estimate_turntable(images, S.MARKERS, rig.visible.K, rig.visible.dist)
+
+
 def test_unknown_dictionary_name():
     with pytest.raises(InputError, match="DICT_9X9"):
         MarkerBoard.from_dict({"dictionary": "DICT_9X9_50"})

@@ -226,10 +226,16 @@ def estimate_turntable(
     pnp_res = np.concatenate(
         [(_project(o, R[k], t[k], K, dist) - i).ravel() for k, (o, i) in enumerate(dets)]
     )
+    turned = np.rad2deg(Rotation.from_matrix(R[0].T @ R).magnitude()).max()
+    if n >= 2 and turned < 1.0:
+        raise SceneError(
+            Path(images[1][0]), f"the turntable turned only {turned:.2f} deg over all views"
+        )
     if n >= 2:
         a0, p0, theta = _initial_axis(R, t)
         x0 = np.concatenate([Rotation.from_matrix(R[0]).as_rotvec(), t[0], [0, 0, 0, 0], theta[1:]])
-        sol = least_squares(residual, x0, method="lm", x_scale="jac")
+        # Huber: a marker decoded with a wrong id must not drag the axis along
+        sol = least_squares(residual, x0, x_scale="jac", loss="huber", f_scale=2.0)
         R, t = _poses(sol.x, a0, p0, n)
         e1, e2 = _perp_basis(a0)
         a = a0 + sol.x[6] * e1 + sol.x[7] * e2
