@@ -227,3 +227,11 @@ def test_polarization_camera_markers_and_visible_modality(request, tmp_path_fact
         np.testing.assert_allclose(
             th.cameras[i].R, np.asarray(cal["R_s"]) @ vis.cameras[i].R, atol=1e-9
         )
+
+
+@pytest.mark.skipif(not REAL.is_file(), reason=f"real IMX250MZR frame not found at {REAL}")
+def test_visible_bit_depth_mismatch_names_the_frame(synth, tmp_path):
+    raw = cv2.imread(str(REAL), cv2.IMREAD_GRAYSCALE).astype(np.uint16) * 256  # 16-bit PNG
+    _one_view_capture(tmp_path / "cap", synth[0], raw)
+    with pytest.raises(SceneError, match=r"000\.png.*visible\.bits"):
+        ingest_capture(tmp_path / "cap", tmp_path / "scene")

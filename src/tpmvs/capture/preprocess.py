@@ -117,6 +117,11 @@ def visible_images(
         angles = np.deg2rad(spec.angles_deg)
         where = groups[spec.angles_deg[0]][0]
     _check_size(images[..., 0], size, where)
+    if images.max() > full:
+        raise SceneError(
+            where,
+            f"has values up to {images.max():.0f} > 2^bits - 1 = {full:.0f}; set visible.bits",
+        )
     return images / full, np.asarray(angles, np.float64)
 
 
