@@ -238,8 +238,13 @@ def cached_synthetic_capture(cache_dir: str | Path, **kwargs: Any) -> tuple[Path
         shutil.rmtree(tmp, ignore_errors=True)
         truth = make_synthetic_capture(tmp / "capture", **kwargs)
         np.savez(tmp / "truth.npz", **{k: np.asarray(v) for k, v in truth.items()})
-        shutil.rmtree(root, ignore_errors=True)
-        os.replace(tmp, root)
+        try:  # another process may have finished the same capture meanwhile
+            if not done.is_file():
+                shutil.rmtree(root, ignore_errors=True)
+                os.replace(tmp, root)
+        except OSError:
+            pass
+        shutil.rmtree(tmp, ignore_errors=True)
     with np.load(done) as z:
         truth = {k: z[k] for k in z.files}
     return root / "capture", truth
