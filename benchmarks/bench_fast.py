@@ -77,6 +77,39 @@ def evaluate_now(run, out: Path, scene, resolution: int) -> dict:
     return {"mesh_s": mesh_s, **{k: m.get(k) for k in keys}}
 
 
+def reliability_calibration(scene_dir: str) -> None:
+    """Print predicted reliability against the measured ``E[cos 2(AoLP − φ_gt)]``.
+
+    ``φ_gt`` is the azimuth of the scene's ground-truth normals; the weight of
+    ``tpmvs.recon.reliability`` predicts exactly this expectation.
+    """
+    import numpy as np
+
+    from tpmvs.data.io import load_scene
+    from tpmvs.recon import reliability as rel
+
+    m = load_scene(scene_dir, modalities=("thermal",))
+    sc, m = m, m.thermal
+    sigma_i = rel.estimate_image_noise(m.images, m.angles_rad, m.masks)
+    sigma_s = rel.stokes_noise_std(sigma_i, m.angles_rad)[1]
+    w = rel.aolp_reliability(torch.as_tensor(m.stokes), sigma_s).numpy()
+    n_cam = np.einsum("vij,vhwj->vhwi", m.R, sc.gt.thermal_normals)
+    phi = np.arctan2(n_cam[..., 1], n_cam[..., 0])
+    c = np.cos(2 * (m.aolp - phi))
+    ok = m.masks & np.isfinite(c)
+    print(
+        f"{scene_dir}: sigma_I {sigma_i:.4g}, sigma_s {sigma_s:.4g}, "
+        f"median AoLP error {np.degrees(np.median(np.arccos(c[ok].clip(-1, 1)) / 2)):.2f} deg"
+    )
+    print("| weight bin | share of pixels | mean weight | measured E[cos 2Δ] |\n|---|---|---|---|")
+    for lo, hi in [(0, 0.2), (0.2, 0.5), (0.5, 0.8), (0.8, 1.01)]:
+        s = ok & (w >= lo) & (w < hi)
+        print(
+            f"| [{lo}, {min(hi, 1)}] | {s.sum() / ok.sum():.3f} | {w[s].mean():.3f} | "
+            f"{c[s].mean():.3f} |"
+        )
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scene")
@@ -92,9 +125,17 @@ def main(argv: list[str] | None = None) -> int:
         help="what --minutes and --eval-at count: wall time, or process CPU "
         "time / threads (the wall time of an otherwise idle machine)",
     )
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--out")
     ap.add_argument("--label", default=None)
+    ap.add_argument(
+        "--calibrate",
+        action="store_true",
+        help="only print the reliability calibration of the scene",
+    )
     args = ap.parse_args(argv)
+    if args.calibrate:
+        reliability_calibration(args.scene)
+        return 0
 
     from tpmvs.data.io import load_scene
     from tpmvs.recon.config import preset
