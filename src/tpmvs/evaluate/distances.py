@@ -124,8 +124,8 @@ def point_to_surface(
 
     Each point tests its ``k`` nearest triangle centroids; it is settled once the
     k-th centroid is farther than its best distance plus the largest triangle
-    radius (no untested triangle can then be closer); unsettled points retry
-    with 4× more candidates.
+    radius (no untested triangle can then be closer); the others test every
+    triangle whose centroid lies within that bound (a ball query).
 
     Args:
         points: ``(N, 3)`` query points (scene units).
@@ -147,21 +147,34 @@ def point_to_surface(
     tree = cKDTree(centroid)
     n, nf = len(points), len(tri)
     dist, closest, face = np.full(n, np.inf), np.zeros((n, 3)), np.zeros(n, dtype=np.int64)
-    pending, k = np.arange(n), min(k0, nf)
-    while pending.size:
-        step = max(1, budget // k)
-        settled = []
-        for s in range(0, pending.size, step):
-            idx = pending[s : s + step]
-            dc, cand = tree.query(points[idx], k=k)
-            dc, cand = dc.reshape(len(idx), k), cand.reshape(len(idx), k)
-            # Only triangles whose bounding sphere comes closer than the best so far.
-            row, col = np.nonzero(dc - radius[cand] < dist[idx, None])
-            _update(points, tri, idx[row], cand[row, col], dist, closest, face)
-            ok = np.ones(len(idx), bool) if k == nf else dc[:, -1] - rmax > dist[idx]
-            settled.append(ok)
-        pending = pending[~np.concatenate(settled)]
-        k = min(4 * k, nf)
+    # Pass 1: each point tests its k0 nearest centroids; most points settle here.
+    k = min(k0, nf)
+    step = max(1, budget // k)
+    settled = []
+    for s in range(0, n, step):
+        idx = np.arange(s, min(n, s + step))
+        dc, cand = tree.query(points[idx], k=k)
+        dc, cand = dc.reshape(len(idx), k), cand.reshape(len(idx), k)
+        # Only triangles whose bounding sphere comes closer than the best so far.
+        row, col = np.nonzero(dc - radius[cand] < dist[idx, None])
+        _update(points, tri, idx[row], cand[row, col], dist, closest, face)
+        settled.append(np.ones(len(idx), bool) if k == nf else dc[:, -1] - rmax > dist[idx])
+    pending = np.nonzero(~np.concatenate(settled))[0] if settled else np.arange(0)
+    # Pass 2 (exact): a triangle holding a point closer than the best so far has
+    # its centroid within best + rmax, so a ball query finds every candidate
+    # without growing k towards the whole mesh for points far from the surface.
+    for s in range(0, pending.size, max(1, budget // 256)):
+        idx = pending[s : s + max(1, budget // 256)]
+        balls = tree.query_ball_point(points[idx], r=dist[idx] + rmax)
+        counts = np.fromiter((len(b) for b in balls), dtype=np.int64, count=len(idx))
+        if counts.sum() == 0:
+            continue
+        pi = np.repeat(idx, counts)
+        fi = np.concatenate([np.asarray(b, dtype=np.int64) for b in balls if len(b)])
+        keep = np.linalg.norm(points[pi] - centroid[fi], axis=1) - radius[fi] < dist[pi]
+        for c in range(0, int(keep.sum()), budget):
+            sel = np.nonzero(keep)[0][c : c + budget]
+            _update(points, tri, pi[sel], fi[sel], dist, closest, face)
     return dist, closest, face
 
 
