@@ -135,13 +135,18 @@ def parse_object(spec: str) -> BenchObject:
     return BenchObject(obj.name, obj.source, material or obj.material, obj.what, obj.up)
 
 
-def sim_config(preset: BenchPreset, obj: BenchObject, seed: int):
-    """The :class:`~tpmvs.simulate.SimConfig` of one object's scene."""
+def sim_config(
+    preset: BenchPreset, obj: BenchObject, seed: int, overrides: dict[str, Any] | None = None
+):
+    """The :class:`~tpmvs.simulate.SimConfig` of one object's scene (``overrides``:
+    SimConfig fields changed, e.g. ``{"netd_K": 0.0}`` for an ablation)."""
+    import dataclasses
+
     from tpmvs.simulate import Sensor, SimConfig
 
     w, h = preset.thermal_size
     eta = (1.5, 1.5) if obj.source == "tumbler" else 1.5
-    return SimConfig(
+    cfg = SimConfig(
         n_views=preset.views,
         sensor=Sensor(w, h, preset.thermal_pitch_um),
         eta=eta,
@@ -151,6 +156,7 @@ def sim_config(preset: BenchPreset, obj: BenchObject, seed: int):
         visible_spp=preset.visible_spp,
         seed=seed,
     )
+    return dataclasses.replace(cfg, **(overrides or {}))
 
 
 def train_config(preset: BenchPreset, method: str, seed: int, overrides: dict[str, Any]):
@@ -168,7 +174,8 @@ def train_config(preset: BenchPreset, method: str, seed: int, overrides: dict[st
     )
 
 
-def _simulate(obj: BenchObject, path: Path, preset: BenchPreset, seed: int, resume: bool):
+def _simulate(obj: BenchObject, path: Path, preset: BenchPreset, seed: int, resume: bool,
+              sim_overrides: dict[str, Any]):  # fmt: skip
     from tpmvs.data.io import load_scene
     from tpmvs.simulate import load_object, simulate_scene
 
@@ -178,7 +185,7 @@ def _simulate(obj: BenchObject, path: Path, preset: BenchPreset, seed: int, resu
             if Path(obj.source).suffix
             else load_object(obj.source)
         )
-        simulate_scene(mesh, path, sim_config(preset, obj, seed), progress=False)
+        simulate_scene(mesh, path, sim_config(preset, obj, seed, sim_overrides), progress=False)
     return load_scene(path)
 
 
@@ -217,6 +224,7 @@ def run_benchmark(
     preset: str = "cpu",
     seed: int = 0,
     overrides: dict[str, Any] | None = None,
+    sim_overrides: dict[str, Any] | None = None,
     resume: bool = False,
     figure: bool = True,
     log: Any = print,
@@ -231,6 +239,8 @@ def run_benchmark(
         seed: simulation and training seed (the same for every method).
         overrides: training-config fields changed for all methods (e.g.
             ``{"epochs": 5}``).
+        sim_overrides: :class:`~tpmvs.simulate.SimConfig` fields changed for all
+            scenes (e.g. ``{"netd_K": 0.0}``).
         resume: reuse scenes and finished runs (``metrics.json``) found in ``out``.
         figure: draw ``OUT/figure.png``.
         log: called with one progress line per step.
@@ -257,7 +267,7 @@ def run_benchmark(
     rows, scenes = [], {}
     for obj in objs:
         t0 = time.perf_counter()
-        scene = _simulate(obj, out / "scenes" / obj.name, bp, seed, resume)
+        scene = _simulate(obj, out / "scenes" / obj.name, bp, seed, resume, sim_overrides or {})
         scenes[obj.name] = scene
         log(f"[{obj.name}] scene ({obj.material}) in {time.perf_counter() - t0:.0f} s")
         for method in methods:
@@ -298,6 +308,7 @@ def run_benchmark(
             "preset": preset,
             "bench_preset": asdict(bp),
             "overrides": overrides,
+            "sim_overrides": sim_overrides or {},
             "seed": seed,
             "train_config": train_config(bp, methods[0], seed, overrides).to_dict(),
         },
