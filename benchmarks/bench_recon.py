@@ -43,6 +43,7 @@ def run_one(
     snapshots: int,
     threads: int | None,
     mesh_res: int,
+    final_res: int | None = None,
 ) -> dict:
     """Train one preset with mesh snapshots; return the curve of metrics."""
     from tpmvs.data import load_scene
@@ -52,6 +53,8 @@ def run_one(
 
     scene = load_scene(scene_dir, modalities=("thermal",))
     cfg = preset(preset_name).replace(max_minutes=minutes, cpu_threads=threads, progress=False)
+    if final_res is not None:  # the paper's 512³ marching cubes takes hours on a CPU
+        cfg = cfg.replace(mesh_resolution=final_res, normal_maps=False)
     steps_total = cfg.epochs * (cfg.steps_per_epoch or scene.thermal.n_views)
     marks = {max(1, round(steps_total * (i + 1) / snapshots)) for i in range(snapshots)}
     last_t = [0.0]
@@ -131,6 +134,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--snapshots", type=int, default=4)
     p.add_argument("--snapshot-resolution", type=int, default=128)
     p.add_argument("--threads", type=int, default=None)
+    p.add_argument(
+        "--paper-mesh-resolution",
+        type=int,
+        default=192,
+        help="final marching-cubes grid of paper (0: the preset's 512)",
+    )
     args = p.parse_args(argv)
     cmd = list(argv) if argv is not None else sys.argv[1:]
     results = []
