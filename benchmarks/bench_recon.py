@@ -158,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.snapshots,
                 args.threads,
                 args.snapshot_resolution,
+                (args.paper_mesh_resolution or None) if pre == "paper" else None,
             )
             r["object"] = obj
             results.append(r)
