@@ -149,7 +149,7 @@ def test_tsc_of_true_sphere_is_zero_and_of_ellipsoid_is_not():
     tsc = float(method.loss(batch, surf)["tsc"].detach())
     assert tsc < 1e-5
     method, batch, surf = _surface(AnalyticEllipsoid((0.6, 0.5, 0.4)).double(), scene)
-    assert float(method.loss(batch, surf)["tsc"]) > 100 * max(tsc, 1e-7)
+    assert float(method.loss(batch, surf)["tsc"].detach()) > 100 * max(tsc, 1e-7)
 
 
 def test_tsc_gradient_moves_towards_truth():
