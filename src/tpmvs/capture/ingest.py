@@ -10,7 +10,6 @@ mask sizes) and ``aolp_contact_sheet.png``.
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from tpmvs._atomic import atomic_write_text
 from tpmvs.capture import preprocess as P
 from tpmvs.capture.boards import to_uint8
 from tpmvs.capture.layout import Capture, list_images, load_capture, read_image
@@ -231,6 +231,4 @@ def _write_extras(
 
 
 def _write_json(path: Path, obj: Any) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2, default=str))
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(obj, indent=2, default=str))

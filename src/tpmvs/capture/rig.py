@@ -9,14 +9,13 @@ overall and per image, and the images where the board was not found; and under
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tpmvs._atomic import atomic_write_text
 from tpmvs.capture.calibration import (
     CameraCalibration,
     StereoCalibration,
@@ -161,11 +160,7 @@ def calibration_to_dict(rig: RigCalibration) -> dict[str, Any]:
 
 def save_calibration(path: str | Path, rig: RigCalibration) -> None:
     """Write ``calibration.json`` atomically (temporary file, then ``os.replace``)."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".calibration-", suffix=".json")
-    with os.fdopen(fd, "w") as f:
-        json.dump(calibration_to_dict(rig), f, indent=2)
-    os.replace(tmp, path)
+    atomic_write_text(path, json.dumps(calibration_to_dict(rig), indent=2))
 
 
 def load_calibration(path: str | Path) -> RigCalibration:

@@ -10,12 +10,11 @@ three or more are images behind a polarizer at ``--angles``. Writes ``s0.png``
 from __future__ import annotations
 
 import argparse
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from tpmvs._atomic import atomic_save_npz
 from tpmvs.errors import InputError, SceneError
 from tpmvs.polarimetry import (
     aolp,
@@ -40,7 +39,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "at known angles (measured from the image +u axis towards +v), and write "
             "colour maps and a .npz of the Stokes images."
         ),
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument(
         "inputs",
@@ -64,13 +62,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         nargs=4,
         metavar=("R0C0", "R0C1", "R1C0", "R1C1"),
         default=(90, 45, 135, 0),
-        help="2x2 mosaic angles in degrees, row-major",
+        help="2x2 mosaic angles in degrees, row-major (default: 90 45 135 0, the Sony IMX250MZR)",
     )
     p.add_argument(
         "--method",
         choices=("superpixel", "bilinear"),
         default="superpixel",
-        help="demosaicing of a raw mosaic",
+        help="demosaicing of a raw mosaic: 2x2 super-pixels at half resolution, or "
+        "bilinear at full resolution (default: superpixel)",
     )
     p.add_argument(
         "--extinction-ratio",
@@ -88,7 +87,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--mask",
         choices=("none", "hot", "cold"),
         default="none",
-        help="Otsu object mask on s0: object hotter or colder than background",
+        help="Otsu object mask on s0: object hotter or colder than background (default: none)",
     )
     p.set_defaults(func=run)
 
@@ -127,7 +126,14 @@ def _load(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
         if args.angles is not None:
             raise InputError("--angles", "is for several images; one input is a raw mosaic")
         layout = (tuple(args.layout[:2]), tuple(args.layout[2:]))
-        d = demosaic(read_image(args.inputs[0]), layout, method=args.method)
+        raw = read_image(args.inputs[0])
+        if raw.shape[0] % 2 or raw.shape[1] % 2:
+            raise SceneError(
+                args.inputs[0],
+                f"a raw 2x2 mosaic needs an even height and width, got {raw.shape[1]}x"
+                f"{raw.shape[0]} (W x H); for one image per angle give 3 or more files",
+            )
+        d = demosaic(raw, layout, method=args.method)
         return d.images, d.angles_rad
     angles = args.angles
     if angles is None:
@@ -145,25 +151,20 @@ def _load(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
     return np.stack(images, axis=-1), np.deg2rad(angles)
 
 
-def _save_npz(path: Path, **arrays: np.ndarray) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".npz")
-    os.close(fd)
-    try:
-        np.savez_compressed(tmp, **arrays)
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def _check_args(args: argparse.Namespace) -> None:
+    if args.dolp_max is not None and not 0 < args.dolp_max <= 1:
+        raise InputError("--dolp-max", f"must be a DoLP in (0, 1], got {args.dolp_max}")
+    if args.out.exists() and not args.out.is_dir():
+        raise SceneError(args.out, "exists and is not a folder; --out names the output folder")
 
 
 def run(args: argparse.Namespace) -> int:
+    _check_args(args)
     images, angles = _load(args)
     s = stokes_from_polarizer_images(images, angles, args.extinction_ratio)
     a, d = aolp(s), dolp(s)
     mask = None if args.mask == "none" else thermal_mask(s[..., 0], args.mask == "hot")
     out = args.out
-    out.mkdir(parents=True, exist_ok=True)
     top = float(s[..., 0].max())
     save_png(out / "s0.png", s[..., 0] / top if top > 0 else s[..., 0], bits=16)
     save_png(out / "aolp.png", aolp_to_rgb(a, mask))
@@ -173,7 +174,7 @@ def run(args: argparse.Namespace) -> int:
     if mask is not None:
         save_png(out / "mask.png", mask.astype(np.uint8) * 255)
         extra["mask"] = mask
-    _save_npz(
+    atomic_save_npz(
         out / "stokes.npz", stokes=s.astype(np.float32), angles_deg=np.rad2deg(angles), **extra
     )
     h, w = s.shape[:2]

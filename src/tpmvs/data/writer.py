@@ -18,6 +18,7 @@ import numpy as np
 import tifffile
 from tqdm import tqdm
 
+from tpmvs._atomic import to_jsonable
 from tpmvs.data import layout as L
 from tpmvs.data.types import FORMAT, Modality, Scene
 from tpmvs.errors import InputError, SceneError
@@ -62,7 +63,7 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
         meta = {k: v for k, v in scene.meta.items() if k != "modalities"}
         meta = {"format": FORMAT, "units": meta.pop("units", "m"), **meta, "modalities": entries}
         meta["format"] = FORMAT
-        (tmp / "scene.json").write_text(json.dumps(_jsonable(meta), indent=2) + "\n")
+        (tmp / "scene.json").write_text(json.dumps(to_jsonable(meta), indent=2) + "\n")
         _swap_into_place(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -191,17 +192,3 @@ def _write_gt(root: Path, scene: Scene, gt_mesh: Any) -> None:
         (gt / f"{mname}_normals").mkdir(parents=True, exist_ok=True)
         for i in range(m.n_views):
             np.save(L.normals_path(root, mname, i), normals[i].astype(np.float32))
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _jsonable(x.tolist())
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, Path):
-        return str(x)
-    return x

@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tpmvs._atomic import atomic_write_bytes
 from tpmvs.errors import InputError
 from tpmvs.physics._array import is_torch
 
@@ -108,15 +108,4 @@ def save_png(path: str | os.PathLike, image: Any, bits: int = 8) -> Path:
     ok, buf = cv2.imencode(".png", a)
     if not ok:
         raise InputError("image", "PNG encoding failed")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(buf.tobytes())
-        os.chmod(tmp, 0o644)  # mkstemp makes 0600 files
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write_bytes(path, buf.tobytes())
