@@ -119,6 +119,8 @@ def load_capture(root: str | Path) -> Capture:
         meta = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:
         raise SceneError(path, f"cannot be read as JSON ({e})") from e
+    if not isinstance(meta, dict):
+        raise SceneError(path, f"must hold a JSON object, got {type(meta).__name__}")
     if meta.get("format") != CAPTURE_FORMAT:
         raise SceneError(path, f"format must be {CAPTURE_FORMAT!r}, got {meta.get('format')!r}")
     try:
@@ -129,7 +131,9 @@ def load_capture(root: str | Path) -> Capture:
     except InputError as e:
         raise SceneError(path, str(e)) from e
     views = sorted(p for p in (root / "views").glob("[0-9][0-9][0-9]") if p.is_dir())
-    n = int(meta.get("views", len(views)))
+    n = meta.get("views", len(views))
+    if "views" in meta and (isinstance(n, bool) or not isinstance(n, int) or n < 1):
+        raise SceneError(path, f"views: must be a positive number of views, got {n!r}")
     if n < 1:
         raise SceneError(root / "views", "no view folders (views/000, views/001, ...)")
     for i in range(n):

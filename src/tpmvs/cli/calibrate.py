@@ -7,6 +7,8 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from tpmvs.errors import SceneError
+
 
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
@@ -72,12 +74,14 @@ def run(args: argparse.Namespace) -> int:
     from tpmvs.capture.rig import calibrate_capture, calibration_to_dict, save_calibration
 
     capture = load_capture(args.capture)
+    out = args.out or capture.root / "calibration.json"
+    if out.is_dir():  # refuse before minutes of calibration, not after
+        raise SceneError(out, "is a folder; --out names the file to write (calibration.json)")
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         rig = calibrate_capture(capture)
     for w in caught:
         print(f"warning: {w.message}")
-    out = args.out or capture.root / "calibration.json"
     if out.is_file():  # keep the previous calibration rather than lose it
         import shutil
 

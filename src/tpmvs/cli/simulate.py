@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from tpmvs.errors import InputError
 from tpmvs.simulate.config import Sensor, SimConfig, hot_neighbour, hot_point_source
 from tpmvs.simulate.objects import BUILTINS
 
@@ -145,6 +146,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     sensor = Sensor()
     if args.resolution is not None:
         w, h = args.resolution
+        if w < 1 or h < 1:
+            raise InputError("--resolution", f"W and H must be >= 1 pixel, got {w} {h}")
         sensor = Sensor(width=w, height=h, pitch_um=sensor.pitch_um * sensor.width / w)
     hot = []
     if args.hot_point:

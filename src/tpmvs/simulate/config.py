@@ -26,6 +26,14 @@ class Sensor:
     focal_mm: float = 15.0
     """Lens focal length in millimetres."""
 
+    def __post_init__(self) -> None:
+        for name in ("width", "height"):
+            if not getattr(self, name) >= 1:
+                raise InputError(f"sensor.{name}", f"must be >= 1 pixel, got {getattr(self, name)}")
+        for name in ("pitch_um", "focal_mm"):
+            if not getattr(self, name) > 0:
+                raise InputError(f"sensor.{name}", f"must be > 0, got {getattr(self, name)}")
+
     @property
     def f_px(self) -> float:
         """Focal length in pixels (1250 for the Boson 320 with 15 mm)."""
@@ -121,22 +129,34 @@ class SimConfig:
     """Visible camera offset along the thermal camera's +x axis, metres."""
 
     def __post_init__(self) -> None:
+        # (ok, rule) per field; NaN fails every comparison, so it is refused too
         checks = {
-            "n_views": self.n_views >= 1,
-            "t_object_K": self.t_object_K > 0,
-            "t_env_K": self.t_env_K > 0,
-            "netd_K": self.netd_K >= 0,
-            "n_average": self.n_average >= 1,
-            "fill": 0 < self.fill <= 1,
-            "distance_m": self.distance_m is None or self.distance_m > 0,
-            "band_m": 0 < self.band_m[0] < self.band_m[1],
-            "extinction_ratio": self.extinction_ratio is None or self.extinction_ratio > 1,
-            "eta": all(e > 1 for e in self.etas),
-            "angles_deg": len({round(a % 180.0, 6) for a in self.angles_deg}) >= 3,
+            "n_views": (self.n_views >= 1, "must be at least 1 view"),
+            "elevation_deg": (-90 < self.elevation_deg < 90, "must be in (-90, 90) degrees"),
+            "t_object_K": (self.t_object_K > 0, "must be a temperature > 0 K (kelvin)"),
+            "t_env_K": (self.t_env_K > 0, "must be a temperature > 0 K (kelvin)"),
+            "netd_K": (self.netd_K >= 0, "must be >= 0 K (0: no noise)"),
+            "n_average": (self.n_average >= 1, "must be at least 1 frame"),
+            "fill": (0 < self.fill <= 1, "must be in (0, 1]"),
+            "distance_m": (
+                self.distance_m is None or self.distance_m > 0,
+                "must be a distance > 0 m",
+            ),
+            "band_m": (0 < self.band_m[0] < self.band_m[1], "must be (lo, hi) with 0 < lo < hi"),
+            "extinction_ratio": (
+                self.extinction_ratio is None or self.extinction_ratio > 1,
+                "must be T_max/T_min > 1 (None: ideal polarizer)",
+            ),
+            "eta": (all(e > 1 for e in self.etas), "must be a refractive index > 1"),
+            "angles_deg": (
+                len({round(a % 180.0, 6) for a in self.angles_deg}) >= 3,
+                "needs at least 3 distinct polarizer angles mod 180 degrees",
+            ),
+            "visible_spp": (self.visible_spp >= 1, "must be at least 1 sample per pixel"),
         }
-        for name, ok in checks.items():
+        for name, (ok, rule) in checks.items():
             if not ok:
-                raise InputError(name, f"invalid value {getattr(self, name)!r}")
+                raise InputError(name, f"{rule}, got {getattr(self, name)!r}")
 
     @property
     def etas(self) -> tuple[float, ...]:

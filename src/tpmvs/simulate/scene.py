@@ -46,6 +46,13 @@ def thermal_cameras(mesh: trimesh.Trimesh, config: SimConfig) -> list[Camera]:
     d = config.distance_m if config.distance_m is not None else auto_distance(mesh, config)
     s = config.sensor
     target = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
+    radius = 0.5 * float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
+    if d <= radius:
+        raise InputError(
+            "distance_m",
+            f"{d:g} m puts the camera inside the object's bounding sphere "
+            f"(radius {radius:.4g} m); use a larger distance",
+        )
     return turntable_cameras(
         config.n_views, d, config.elevation_deg, s.K, s.width, s.height, target=target
     )

@@ -1,0 +1,171 @@
+"""Bad input through the command line: one line ``tpmvs CMD: error: WHAT: FAULT``,
+exit code 1 (argparse's own errors: 2), never a traceback; outputs written atomically.
+
+Each case here is a fault a user hit in acceptance testing (a regression test per fix).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import stat
+from pathlib import PurePosixPath
+
+import numpy as np
+import pytest
+import tifffile
+
+from tpmvs._atomic import (
+    atomic_path,
+    atomic_save_npy,
+    atomic_save_npz,
+    atomic_write_json,
+    atomic_write_text,
+    to_jsonable,
+)
+from tpmvs.cli.main import main
+from tpmvs.errors import SceneError
+
+
+def _fails(argv, capsys, *needles, code=1):
+    """Run ``tpmvs argv``; assert exit ``code`` and one error line holding ``needles``."""
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as e:  # argparse's own errors exit from inside parse_args
+        rc = e.code
+    assert rc == code
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    last = err.strip().splitlines()[-1]
+    assert last.startswith(f"tpmvs {argv[0]}: error: "), err
+    for n in needles:
+        assert n in last, (n, last)
+    return last
+
+
+@pytest.mark.parametrize(
+    ("option", "needle"),
+    [
+        (["--t-object", "-5"], "t_object_K: must be a temperature > 0 K"),
+        (["--t-env", "nan"], "t_env_K: must be a temperature > 0 K"),
+        (["--eta", "1.0"], "eta: must be a refractive index > 1"),
+        (["--views", "0"], "n_views: must be at least 1 view"),
+        (["--netd", "-1"], "netd_K: must be >= 0 K"),
+        (["--average", "0"], "n_average"),
+        (["--extinction", "0.5"], "extinction_ratio: must be T_max/T_min > 1"),
+        (["--elevation", "90"], "elevation_deg: must be in (-90, 90)"),
+        (["--resolution", "0", "10"], "--resolution: W and H must be >= 1"),
+        (["--distance", "0.05"], "distance_m: 0.05 m puts the camera inside"),
+        (["--size", "0"], "size_m"),
+    ],
+)
+def test_simulate_refuses_out_of_range_values(tmp_path, capsys, option, needle):
+    out = tmp_path / "scene"
+    _fails(["simulate", "sphere", out, "--quiet", *option], capsys, needle)
+    assert not out.exists()  # nothing half-written
+
+
+def test_simulate_names_a_bad_mesh_file(tmp_path, capsys):
+    bad = tmp_path / "notes.obj"
+    bad.write_text("hello\n")
+    _fails(["simulate", bad, tmp_path / "s", "--quiet"], capsys, str(bad))
+    _fails(["simulate", "vaze", tmp_path / "s", "--quiet"], capsys, "'vaze'", "built-in")
+    _fails(["simulate", "vase", tmp_path / "s", "--material", "wood"], capsys, "wood", code=2)
+
+
+def test_polarimetry_out_is_a_file(tmp_path, capsys):
+    raw = tmp_path / "raw.npy"
+    np.save(raw, np.ones((4, 6)))
+    out = tmp_path / "taken.txt"
+    out.write_text("keep me")
+    _fails(["polarimetry", raw, "--out", out], capsys, str(out), "not a folder")
+    assert out.read_text() == "keep me"
+    _fails(["polarimetry", raw, "--out", out / "sub"], capsys, "cannot create the folder")
+
+
+def test_polarimetry_odd_mosaic_names_the_file(tmp_path, capsys):
+    raw = tmp_path / "odd.npy"
+    np.save(raw, np.ones((7, 9)))
+    _fails(["polarimetry", raw, "--out", tmp_path / "o"], capsys, str(raw), "9x7", "even")
+
+
+@pytest.mark.parametrize("value", ["0", "-1", "1.5"])
+def test_polarimetry_dolp_max_out_of_range(tmp_path, capsys, value):
+    raw = tmp_path / "raw.npy"
+    np.save(raw, np.ones((4, 6)))
+    _fails(["polarimetry", raw, "--out", tmp_path / "o", "--dolp-max", value], capsys, "--dolp-max")
+    assert not (tmp_path / "o").exists()
+
+
+def test_polarimetry_images_of_different_sizes(tmp_path, capsys):
+    paths = []
+    for k, shape in enumerate([(8, 8), (8, 8), (9, 8)]):
+        paths.append(tmp_path / f"{k}.tiff")
+        tifffile.imwrite(paths[-1], np.ones(shape, np.float32))
+    argv = ["polarimetry", *paths, "--angles", "0", "60", "120", "--out", tmp_path / "o"]
+    _fails(argv, capsys, str(paths[2]), "differs")
+
+
+def _capture(tmp_path, **meta):
+    root = tmp_path / "capture"
+    (root / "views" / "000").mkdir(parents=True)
+    board = {"kind": "circles_asymmetric", "rows": 11, "cols": 4, "spacing_m": 0.02}
+    d = {
+        "format": "tpmvs-capture/1",
+        "views": 1,
+        "thermal": {"kind": "angles", "polarizer_angles_deg": [0, 45, 90, 135]},
+    }
+    d["thermal"]["calibration_board"] = board
+    d.update(meta)
+    (root / "capture.json").write_text(json.dumps(d))
+    return root
+
+
+def test_calibrate_out_is_a_folder_refused_before_calibrating(tmp_path, capsys):
+    root = _capture(tmp_path)
+    _fails(["calibrate", root, "--out", tmp_path], capsys, str(tmp_path), "is a folder")
+
+
+@pytest.mark.parametrize("views", [0, -2, "six", 2.5, True])
+def test_capture_views_must_be_a_positive_integer(tmp_path, capsys, views):
+    root = _capture(tmp_path, views=views)
+    _fails(["ingest", root, tmp_path / "scene"], capsys, "capture.json", "views: must be")
+
+
+def test_capture_json_not_an_object(tmp_path, capsys):
+    root = _capture(tmp_path)
+    (root / "capture.json").write_text("[1, 2]")
+    _fails(["calibrate", root], capsys, "capture.json", "JSON object")
+
+
+def test_atomic_write_keeps_the_old_file_on_failure(tmp_path):
+    path = tmp_path / "a.json"
+    atomic_write_json(path, {"x": np.float32(1.5), "y": np.arange(2), "z": float("nan")})
+    assert json.loads(path.read_text()) == {"x": 1.5, "y": [0, 1], "z": None}
+    assert stat.S_IMODE(os.stat(path).st_mode) == 0o644
+    with pytest.raises(RuntimeError), atomic_path(path) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("crash mid-write")
+    assert json.loads(path.read_text())["x"] == 1.5
+    assert os.listdir(tmp_path) == ["a.json"]  # no temporary left behind
+
+
+def test_atomic_writers_round_trip_and_name_bad_paths(tmp_path):
+    a = np.arange(6.0).reshape(2, 3)
+    np.testing.assert_array_equal(np.load(atomic_save_npy(tmp_path / "a.npy", a)), a)
+    with np.load(atomic_save_npz(tmp_path / "b.npz", s=a)) as z:
+        np.testing.assert_array_equal(z["s"], a)
+    assert atomic_write_text(tmp_path / "deep" / "t.txt", "é").read_text("utf-8") == "é"
+    with pytest.raises(SceneError, match="is a folder"):
+        atomic_write_text(tmp_path, "x")
+    atomic_write_text(tmp_path / "t.txt", "a file, not a folder")
+    with pytest.raises(SceneError, match="cannot create the folder"):
+        atomic_write_text(tmp_path / "t.txt" / "x.txt", "x")
+    assert sorted(os.listdir(tmp_path)) == ["a.npy", "b.npz", "deep", "t.txt"]
+
+
+def test_to_jsonable_matches_json_types():
+    x = {1: (np.int64(2), np.bool_(True)), "p": PurePosixPath("/x/y"), "inf": np.inf}
+    out = to_jsonable(x)
+    assert out == {"1": [2, True], "p": "/x/y", "inf": None}
+    assert json.loads(json.dumps(out, allow_nan=False)) == out
