@@ -138,7 +138,7 @@ def comparison_figure(
     best_cd, best_ne = _best(rows, "chamfer"), _best(rows, "normal_mae_deg")
     ncol = 3 + 3 * len(methods)
     fig, axes = plt.subplots(
-        len(objects), ncol, figsize=(1.25 * ncol, 1.55 * len(objects)), squeeze=False
+        len(objects), ncol, figsize=(1.25 * ncol, 1.55 * len(objects) + 0.35), squeeze=False
     )
     cmap = matplotlib.colormaps["jet"].with_extremes(bad="white")
     heads = ["thermal s0", "visible AoLP", "thermal AoLP"]
@@ -182,7 +182,10 @@ def comparison_figure(
         for s in ax.spines.values():
             s.set_visible(False)
     if methods:
-        fig.subplots_adjust(left=0.03, right=0.95, bottom=0.06, top=0.92, wspace=0.06)
+        h_in = fig.get_figheight()
+        fig.subplots_adjust(
+            left=0.03, right=0.95, bottom=0.2 / h_in, top=1 - 0.3 / h_in, wspace=0.06
+        )
         cax = fig.add_axes((0.958, 0.25, 0.006, 0.5))
         cbar = fig.colorbar(im, cax=cax)
         cbar.set_label("angular error (°)", fontsize=7)
