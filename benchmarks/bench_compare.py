@@ -18,6 +18,7 @@ import os
 import shutil
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from tpmvs.evaluate.benchmark import run_benchmark
@@ -28,9 +29,42 @@ METHODS = "tpmvs,mvas,idr"
 MARK = "<!-- discussion -->"
 
 
+def _bold(x: float, best: float) -> str:
+    return f"**{x:.2f}**" if x == best else f"{x:.2f}"
+
+
+def seed_table(runs: list[list[dict]], seeds: list[int]) -> str:
+    """Chamfer (mm) and normal MAE (°) of every seed and their mean, best mean in bold."""
+    if len(runs) < 2:
+        return ""
+    by = {}
+    for rows in runs:
+        for r in rows:
+            by.setdefault((r["object"], r["method"]), []).append(r)
+    means = {
+        k: (np.mean([r["chamfer"] for r in v]) * 1e3, np.mean([r["normal_mae_deg"] for r in v]))
+        for k, v in by.items()
+    }
+    s = ", ".join(str(x) for x in seeds)
+    out = [
+        f"\n## Across seeds ({s}): scenes and training re-drawn per seed\n",
+        f"| object | method | Chamfer (mm), seeds {s} | mean | normal MAE (°), seeds {s} | mean |",
+        "|---|---|---|---|---|---|",
+    ]
+    for (obj, m), v in by.items():
+        best_cd = min(c for (o, _), (c, _) in means.items() if o == obj)
+        best_ne = min(e for (o, _), (_, e) in means.items() if o == obj)
+        cd, ne = means[(obj, m)]
+        cds = " / ".join(f"{r['chamfer'] * 1e3:.2f}" for r in v)
+        nes = " / ".join(f"{r['normal_mae_deg']:.2f}" for r in v)
+        out.append(f"| {obj} | {m} | {cds} | {_bold(cd, best_cd)} | {nes} | {_bold(ne, best_ne)} |")
+    return "\n".join(out) + "\n"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, required=True)
+    ap.add_argument("--out", type=Path, nargs="+", required=True, help="one folder per seed")
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds (0 1 ...)")
     ap.add_argument("--objects", default=OBJECTS)
     ap.add_argument("--methods", default=METHODS)
     ap.add_argument("--preset", default="cpu")
@@ -38,13 +72,21 @@ def main() -> None:
     ap.add_argument("--resume", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    rows = run_benchmark(
-        args.objects.split(","),
-        args.methods.split(","),
-        args.out,
-        preset=args.preset,
-        resume=args.resume,
-    )
+    seeds = args.seeds or list(range(len(args.out)))
+    if len(seeds) != len(args.out):
+        ap.error("give one --out folder per seed")
+    runs = [
+        run_benchmark(
+            args.objects.split(","),
+            args.methods.split(","),
+            out,
+            preset=args.preset,
+            seed=seed,
+            resume=args.resume,
+        )
+        for out, seed in zip(args.out, seeds)
+    ]
+    rows, args.out = runs[0], args.out[0]
     fig = ROOT / "docs" / "figures" / "compare.png"
     fig.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(args.out / "figure.png", fig)
@@ -77,7 +119,7 @@ def main() -> None:
 ![comparison](../../docs/figures/compare.png)
 
 Raw numbers: `OUT/results.csv` ({len(rows)} rows).
-"""
+{seed_table(runs, seeds)}"""
     md = ROOT / "benchmarks" / "results" / "compare.md"
     if md.is_file() and MARK in md.read_text():  # keep the hand-written discussion
         text += MARK + md.read_text().split(MARK, 1)[1]
