@@ -14,12 +14,15 @@ from tpmvs.errors import InputError
 from tpmvs.polarimetry import (
     IMX250MZR_LAYOUT,
     aolp,
+    aolp_dolp_key,
     aolp_dolp_to_rgb,
     aolp_to_rgb,
     demosaic,
     dolp,
+    dolp_scale,
     dolp_to_rgb,
     mosaic,
+    polarization_legend,
     save_png,
     stokes_from_polarizer_images,
     thermal_mask,
@@ -133,6 +136,33 @@ def test_colour_maps():
     np.testing.assert_allclose(both, [[0, 0.5, 0.5], [0, 1, 1]], atol=1e-12)
     masked = aolp_to_rgb(np.zeros(2), mask=np.array([True, False]))
     np.testing.assert_allclose(masked, [[1, 0, 0], [0, 0, 0]])
+
+
+def test_colour_key_is_drawn_in_image_axes():
+    size = 101
+    key, c = aolp_dolp_key(size), (size - 1) // 2
+    for deg in (0, 30, 45, 90, 135, 160):
+        a = np.deg2rad(deg)
+        # a line at AoLP a, from +u towards +v (v down), meets the rim at (u, v) below
+        u, v = c + 0.9 * c * np.cos(a), c + 0.9 * c * np.sin(a)
+        px = key[round(v), round(u)]
+        want = aolp_dolp_to_rgb(np.array([a]), np.array([0.9]), vmax=1.0)[0]
+        np.testing.assert_allclose(px, want, atol=0.06)
+        # the opposite direction is the same polarization (period π)
+        np.testing.assert_allclose(key[round(2 * c - v), round(2 * c - u)], px, atol=0.06)
+    np.testing.assert_allclose(key[c, c], 0.0)  # DoLP 0 at the centre
+    np.testing.assert_allclose(key[0, 0], 0.0)  # outside the disc
+
+
+def test_dolp_scale_and_legend():
+    d = np.linspace(0.0, 1.0, 101)
+    assert dolp_scale(d) == pytest.approx(np.percentile(d, 99))
+    assert dolp_scale(d, 0.2) == 0.2
+    assert dolp_scale(np.array([np.nan, 0.0])) == 1.0  # nothing to scale by
+    legend = polarization_legend(0.2)
+    assert legend.dtype == np.uint8 and legend.shape[0] == 160 and legend.max() == 255
+    with pytest.raises(InputError, match="vmax"):
+        polarization_legend(0.0)
 
 
 def test_save_png_round_trip(tmp_path):

@@ -3,7 +3,8 @@
 One input file is a raw 2×2 polarization mosaic (demosaiced with ``--layout``);
 three or more are images behind a polarizer at ``--angles``. Writes ``s0.png``
 (16-bit, scaled to the maximum), ``aolp.png`` (hue), ``dolp.png`` (grey),
-``aolp_dolp.png`` (hue = AoLP, value = DoLP), optionally ``mask.png``, and
+``aolp_dolp.png`` (hue = AoLP, value = DoLP), ``legend.png`` (the key of both,
+with the DoLP scale), optionally ``mask.png``, and
 ``stokes.npz`` (``stokes`` (H, W, 3) float32, ``angles_deg``).
 """
 
@@ -22,11 +23,13 @@ from tpmvs.polarimetry import (
     aolp_to_rgb,
     demosaic,
     dolp,
+    dolp_scale,
     dolp_to_rgb,
     save_png,
     stokes_from_polarizer_images,
     thermal_mask,
 )
+from tpmvs.polarimetry.legend import polarization_legend
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -81,7 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--dolp-max",
         type=float,
         default=None,
-        help="DoLP shown as full brightness (default: 99th percentile)",
+        help="DoLP drawn at full brightness (default: its 99th percentile, inside --mask if given)",
     )
     p.add_argument(
         "--mask",
@@ -164,12 +167,17 @@ def run(args: argparse.Namespace) -> int:
     s = stokes_from_polarizer_images(images, angles, args.extinction_ratio)
     a, d = aolp(s), dolp(s)
     mask = None if args.mask == "none" else thermal_mask(s[..., 0], args.mask == "hot")
+    h, w = s.shape[:2]
+    sel = mask if mask is not None else np.ones((h, w), bool)
+    # one DoLP scale for both maps and the legend, taken on the object where masked
+    vmax = dolp_scale(d[sel], args.dolp_max)
     out = args.out
     top = float(s[..., 0].max())
     save_png(out / "s0.png", s[..., 0] / top if top > 0 else s[..., 0], bits=16)
     save_png(out / "aolp.png", aolp_to_rgb(a, mask))
-    save_png(out / "dolp.png", dolp_to_rgb(d, args.dolp_max, mask))
-    save_png(out / "aolp_dolp.png", aolp_dolp_to_rgb(a, d, args.dolp_max, mask))
+    save_png(out / "dolp.png", dolp_to_rgb(d, vmax, mask))
+    save_png(out / "aolp_dolp.png", aolp_dolp_to_rgb(a, d, vmax, mask))
+    save_png(out / "legend.png", polarization_legend(vmax))
     extra = {}
     if mask is not None:
         save_png(out / "mask.png", mask.astype(np.uint8) * 255)
@@ -177,11 +185,12 @@ def run(args: argparse.Namespace) -> int:
     atomic_save_npz(
         out / "stokes.npz", stokes=s.astype(np.float32), angles_deg=np.rad2deg(angles), **extra
     )
-    h, w = s.shape[:2]
     print(
         f"{len(angles)} polarizer images of {w}x{h} -> {out}/"
-        "{s0,aolp,dolp,aolp_dolp}.png, stokes.npz"
+        "{s0,aolp,dolp,aolp_dolp,legend}.png, stokes.npz"
     )
-    sel = mask if mask is not None else np.ones((h, w), bool)
-    print(f"median DoLP {np.median(d[sel]):.4f}, median s0 {np.median(s[..., 0][sel]):.4g}")
+    print(
+        f"median DoLP {np.median(d[sel]):.4f}, median s0 {np.median(s[..., 0][sel]):.4g}; "
+        f"DoLP {vmax:.3g} is drawn at full brightness (--dolp-max)"
+    )
     return 0

@@ -25,12 +25,25 @@ def _np(x: Any, name: str) -> np.ndarray:
     return a
 
 
-def _value(dolp: np.ndarray, vmax: float | None) -> np.ndarray:
-    finite = dolp[np.isfinite(dolp)]
+def dolp_scale(dolp: Any, vmax: float | None = None) -> float:
+    """The DoLP drawn at full brightness by the colour maps.
+
+    Args:
+        dolp: DoLP values ``(...)`` (NaN ignored), e.g. those inside the object mask.
+        vmax: a fixed scale; None: the 99th percentile of the finite values.
+
+    Returns:
+        ``vmax``, or the percentile; 1.0 where that is not > 0 (no finite values).
+    """
     if vmax is None:
+        d = _np(np.atleast_1d(dolp), "dolp")
+        finite = d[np.isfinite(d)]
         vmax = float(np.percentile(finite, 99)) if finite.size else 1.0
-    if not vmax > 0:
-        vmax = 1.0
+    return float(vmax) if vmax > 0 else 1.0
+
+
+def _value(dolp: np.ndarray, vmax: float | None) -> np.ndarray:
+    vmax = dolp_scale(dolp, vmax)
     return np.clip(np.nan_to_num(dolp / vmax, nan=0.0), 0.0, 1.0)
 
 
@@ -73,6 +86,29 @@ def aolp_dolp_to_rgb(
         raise InputError("dolp", f"shape {d.shape} differs from aolp's {a.shape}")
     h = np.nan_to_num(np.mod(a, math.pi) / math.pi, nan=0.0)
     return _hsv(h, np.ones_like(h), _value(d, vmax), mask)
+
+
+def aolp_dolp_key(size: int = 129) -> np.ndarray:
+    """The colour key of :func:`aolp_dolp_to_rgb`: a disc drawn in image axes.
+
+    The pixel at offset ``(du, dv)`` from the centre (u right, v down, as in the
+    image) has the colour of AoLP = ``atan2(dv, du) mod π`` (so a polarization
+    direction drawn through the centre meets its own colour at the rim) and
+    DoLP/vmax = distance / radius; outside the disc is black.
+
+    Args:
+        size: side in pixels (odd sizes have a centre pixel).
+
+    Returns:
+        ``(size, size, 3)`` RGB in [0, 1].
+    """
+    if not size >= 3:
+        raise InputError("size", f"must be >= 3 pixels, got {size}")
+    c = (size - 1) / 2
+    v, u = np.mgrid[0:size, 0:size] - c
+    r = np.hypot(u, v) / c
+    rgb = aolp_dolp_to_rgb(np.arctan2(v, u), np.minimum(r, 1.0), vmax=1.0)
+    return rgb * (r <= 1.0)[..., None]
 
 
 def to_uint(image: Any, bits: int = 8) -> np.ndarray:
