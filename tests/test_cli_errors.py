@@ -73,6 +73,18 @@ def test_simulate_names_a_bad_mesh_file(tmp_path, capsys):
     _fails(["simulate", "vase", tmp_path / "s", "--material", "wood"], capsys, "wood", code=2)
 
 
+def test_simulate_keeps_a_real_scene_unless_forced(tmp_path, capsys):
+    real = tmp_path / "real"
+    real.mkdir()
+    (real / "scene.json").write_text(json.dumps({"format": "tpmvs-scene/1", "modalities": {}}))
+    argv = ["simulate", "sphere", real, "--quiet", "--views", "1", "--resolution", "16", "16"]
+    _fails(argv, capsys, str(real), "--force")
+    assert "simulation" not in json.loads((real / "scene.json").read_text())
+    assert main([str(a) for a in [*argv, "--force"]]) == 0
+    assert "simulation" in json.loads((real / "scene.json").read_text())
+    assert main([str(a) for a in argv]) == 0  # a simulated scene is replaced without asking
+
+
 def test_polarimetry_out_is_a_file(tmp_path, capsys):
     raw = tmp_path / "raw.npy"
     np.save(raw, np.ones((4, 6)))

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 
-from tpmvs.errors import InputError
+from tpmvs.errors import InputError, SceneError
 from tpmvs.simulate.config import Sensor, SimConfig, hot_neighbour, hot_point_source
 from tpmvs.simulate.objects import BUILTINS
 
@@ -29,7 +31,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help=f"a mesh file (OBJ/PLY/STL, y-up unless --up z) or a built-in: {', '.join(BUILTINS)}",
     )
     p.add_argument(
-        "out", metavar="OUT", help="scene folder to write (an existing scene is replaced)"
+        "out",
+        metavar="OUT",
+        help="scene folder to write (a previous simulated scene there is replaced; "
+        "any other scene only with --force)",
     )
     g = p.add_argument_group("object and cameras")
     g.add_argument(
@@ -137,8 +142,27 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=DEFAULTS.visible_spp,
         help="visible samples per pixel (default: %(default)s)",
     )
+    p.add_argument(
+        "--force", action="store_true", help="replace OUT even if it holds a scene not simulated"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
+
+
+def _check_out(out: Path, force: bool) -> None:
+    """Refuse, before any rendering, to overwrite a real (ingested, hand-made) scene."""
+    meta = out / "scene.json"
+    if force or not meta.is_file():
+        return  # write_scene itself refuses folders that are not scenes
+    try:
+        simulated = "simulation" in json.loads(meta.read_text())
+    except (OSError, ValueError):
+        simulated = False
+    if not simulated:
+        raise SceneError(
+            out,
+            "holds a scene that tpmvs simulate did not write; pass --force to replace it",
+        )
 
 
 def config_from_args(args: argparse.Namespace) -> SimConfig:
@@ -178,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
     from tpmvs.simulate import load_object, simulate_scene
 
     config = config_from_args(args)
+    _check_out(Path(args.out), args.force)
     mesh = load_object(args.mesh, size_m=args.size, up=args.up)
     scene = simulate_scene(
         mesh, args.out, config, progress=not args.quiet, object_name=str(args.mesh)
