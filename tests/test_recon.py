@@ -219,3 +219,17 @@ def test_pixel_sampler_is_deterministic_and_respects_masks():
     assert set(vu.tolist()) == {0, 1, 2}
     with pytest.raises(InputError, match="pixel_sampling"):
         PixelSampler(masks, "stratified", 0.5, 0)
+
+
+def test_batch_without_surface_points():
+    """A field with no zero set inside the sphere: no TSC points, the silhouette pulls."""
+    scene = sphere_scene(n_views=4, width=32, height=24)
+    field = AnalyticSphere(0.3, learnable=True).double()
+    field.radius.data.fill_(-0.2)  # f = ‖x‖ + 0.2 > 0 everywhere
+    method, batch, surf = _surface(field, scene, n=100)
+    assert surf.sel.numel() == 0 and surf.points.shape == (0, 3)
+    loss = method.loss(batch, surf)["tsc"]
+    assert float(loss.detach()) == 0.0
+    sil = silhouette_loss(surf.f_star, batch.mask, 50.0, 100)
+    sil.backward()
+    assert float(field.radius.grad) < 0  # descent grows the radius towards the mask

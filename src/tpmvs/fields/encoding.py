@@ -20,7 +20,7 @@ def positional_encoding(x: torch.Tensor, n_freqs: int) -> torch.Tensor:
     freqs = 2.0 ** torch.arange(n_freqs, device=x.device, dtype=x.dtype)
     xf = x[:, None, :] * freqs[None, :, None]  # (N, L, D)
     enc = torch.stack([torch.sin(xf), torch.cos(xf)], dim=2)  # (N, L, 2, D)
-    return torch.cat([x, enc.reshape(x.shape[0], -1)], dim=1)
+    return torch.cat([x, enc.reshape(x.shape[0], 2 * n_freqs * x.shape[1])], dim=1)
 
 
 def encoded_dim(d_in: int, n_freqs: int) -> int:
