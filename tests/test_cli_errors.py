@@ -85,6 +85,50 @@ def test_simulate_keeps_a_real_scene_unless_forced(tmp_path, capsys):
     assert main([str(a) for a in argv]) == 0  # a simulated scene is replaced without asking
 
 
+def test_simulate_out_below_a_file(tmp_path, capsys):
+    f = tmp_path / "file.txt"
+    f.write_text("x")
+    argv = ["simulate", "sphere", f / "scene", "--quiet", "--views", "1", "--resolution", "8", "8"]
+    _fails(argv, capsys, str(f / "scene"), "cannot be created")
+
+
+def test_polarimetry_mask_of_pure_noise(tmp_path, capsys):
+    rng = np.random.default_rng(0)
+    paths = []
+    for k in range(4):  # salt noise: Otsu picks pixels, the morphology removes them all
+        paths.append(tmp_path / f"{k}.tiff")
+        tifffile.imwrite(paths[-1], rng.uniform(0, 1, (16, 16)).astype(np.float32))
+    argv = ["polarimetry", *paths, "--out", tmp_path / "o", "--mask", "hot"]
+    _fails(argv, capsys, "--mask", "no hot object")
+
+
+def test_validate_names_the_camera_matrix(tmp_path, capsys):
+    scene = tmp_path / "s"
+    assert (
+        main(
+            [
+                "simulate",
+                "sphere",
+                str(scene),
+                "--quiet",
+                "--views",
+                "2",
+                "--resolution",
+                "16",
+                "16",
+            ]
+        )
+        == 0
+    )
+    cams = dict(np.load(scene / "thermal" / "cameras.npz"))
+    cams["world_mat_1"] = np.zeros((4, 4))
+    np.savez(scene / "thermal" / "cameras.npz", **cams)
+    capsys.readouterr()
+    assert main(["validate", str(scene)]) == 1
+    out = capsys.readouterr().out
+    assert "cameras.npz: error: world_mat_1: its left 3x3 block is singular" in out
+
+
 def test_polarimetry_out_is_a_file(tmp_path, capsys):
     raw = tmp_path / "raw.npy"
     np.save(raw, np.ones((4, 6)))

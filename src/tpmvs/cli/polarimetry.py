@@ -167,6 +167,11 @@ def run(args: argparse.Namespace) -> int:
     s = stokes_from_polarizer_images(images, angles, args.extinction_ratio)
     a, d = aolp(s), dolp(s)
     mask = None if args.mask == "none" else thermal_mask(s[..., 0], args.mask == "hot")
+    if mask is not None and not mask.any():
+        other = "cold" if args.mask == "hot" else "hot"
+        raise InputError(
+            "--mask", f"no {args.mask} object found in s0 (uniform image?); try {other} or none"
+        )
     h, w = s.shape[:2]
     sel = mask if mask is not None else np.ones((h, w), bool)
     # one DoLP scale for both maps and the legend, taken on the object where masked

@@ -182,7 +182,7 @@ def read_cameras(
         try:  # Camera.from_world_mat runs geometry.decompose_world_mat
             cams.append(Camera.from_world_mat(arrays[f"world_mat_{i}"], w, h))
         except InputError as e:
-            rep.error(p, f"world_mat_{i} {e.fault}")
+            rep.error(p, f"world_mat_{i}: {e.fault}")
         s = arrays.get(f"scale_mat_{i}")
         if s is None:
             rep.error(p, f"has no scale_mat_{i}")

@@ -55,8 +55,11 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
     mods = [m for m in (scene.thermal, scene.visible) if m is not None]
     if not mods:
         raise InputError("scene", "has no modality to write")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    except OSError as e:
+        raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
     try:
         entries = {m.name: _write_modality(tmp, m) for m in mods}
         _write_gt(tmp, scene, gt_mesh)
