@@ -129,6 +129,25 @@ def test_validate_names_the_camera_matrix(tmp_path, capsys):
     assert "cameras.npz: error: world_mat_1: its left 3x3 block is singular" in out
 
 
+def test_a_corrupt_stl_names_the_file_not_a_missing_module(tmp_path, capsys):
+    bad = tmp_path / "noise.stl"
+    bad.write_bytes(bytes(np.random.default_rng(1).integers(0, 256, 300, dtype=np.uint8)))
+    _fails(["simulate", bad, tmp_path / "s", "--quiet"], capsys, str(bad), "not a valid .stl")
+
+
+def test_validate_and_simulate_share_mesh_messages(tmp_path, capsys):
+    scene = tmp_path / "s"
+    argv = ["simulate", "sphere", scene, "--quiet", "--views", "1", "--resolution", "8", "8"]
+    assert main([str(a) for a in argv]) == 0
+    (scene / "gt" / "mesh.ply").write_text("not a ply")
+    capsys.readouterr()
+    assert main(["validate", str(scene)]) == 1
+    assert "gt/mesh.ply: error: cannot be read as a mesh" in capsys.readouterr().out
+    _fails(
+        ["simulate", scene / "gt" / "mesh.ply", tmp_path / "t"], capsys, "cannot be read as a mesh"
+    )
+
+
 def test_polarimetry_out_is_a_file(tmp_path, capsys):
     raw = tmp_path / "raw.npy"
     np.save(raw, np.ones((4, 6)))

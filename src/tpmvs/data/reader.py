@@ -17,7 +17,7 @@ from tpmvs.data import files as F
 from tpmvs.data import layout as L
 from tpmvs.data.problems import Reporter
 from tpmvs.data.types import FORMAT, GroundTruth, Modality, Scene
-from tpmvs.errors import InputError
+from tpmvs.errors import InputError, SceneError
 
 
 def read_scene(root: Path, modalities: tuple[str, ...], rep: Reporter) -> Scene | None:
@@ -263,16 +263,13 @@ def read_gt(root: Path, mods: dict[str, Modality | None], rep: Reporter) -> Grou
     gt = GroundTruth()
     mesh = root / "gt" / "mesh.ply"
     if mesh.exists():
-        import trimesh
+        from tpmvs.data.meshes import read_mesh
 
         try:
-            n_faces = len(trimesh.load(mesh, force="mesh", process=False).faces)
-        except Exception as e:  # trimesh raises many kinds on a broken file
-            rep.error(mesh, f"cannot be read as a mesh ({type(e).__name__}: {e})")
-            n_faces = None
-        if n_faces == 0:
-            rep.error(mesh, "has no faces")
-        gt.mesh_path = mesh if n_faces else None
+            read_mesh(mesh, process=False)
+            gt.mesh_path = mesh
+        except SceneError as e:
+            rep.error(e.path, e.fault)
     for name, m in mods.items():
         folder = root / "gt" / f"{name}_normals"
         if m is None or not folder.is_dir():

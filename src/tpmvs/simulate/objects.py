@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from tpmvs.errors import InputError, SceneError
+from tpmvs.data.meshes import read_mesh
+from tpmvs.errors import InputError
 
 BUILTINS = ("sphere", "vase", "bottle", "tumbler")
-MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf")
 
 
 def part_ids(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -151,22 +151,6 @@ def builtin_mesh(name: str) -> trimesh.Trimesh:
     return _MAKERS[name]()
 
 
-def _read_mesh(path: Path) -> trimesh.Trimesh:
-    if not path.is_file():
-        raise SceneError(path, "mesh file not found")
-    if path.suffix.lower() not in MESH_SUFFIXES:
-        raise SceneError(path, f"not a mesh file (expected one of {', '.join(MESH_SUFFIXES)})")
-    try:
-        loaded = trimesh.load(path, force="mesh", process=True)
-    except Exception as e:  # trimesh raises many kinds for unreadable files
-        raise SceneError(path, f"could not be read as a mesh: {e}") from e
-    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise SceneError(path, "contains no triangles")
-    if not np.all(np.isfinite(loaded.vertices)):
-        raise SceneError(path, "has non-finite vertex coordinates")
-    return loaded
-
-
 def load_object(
     mesh_or_builtin: str | Path | trimesh.Trimesh, size_m: float = 0.15, up: str = "y"
 ) -> trimesh.Trimesh:
@@ -203,7 +187,7 @@ def load_object(
                 f"{str(mesh_or_builtin)!r} is neither a built-in ({', '.join(BUILTINS)}) "
                 "nor a mesh file",
             )
-        mesh = _read_mesh(path)
+        mesh = read_mesh(path)
         if up == "y":  # y-up to z-up: (x, y, z) -> (x, -z, y), a proper rotation
             mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     parts = part_ids(mesh)
