@@ -207,6 +207,34 @@ def test_capture_views_must_be_a_positive_integer(tmp_path, capsys, views):
     _fails(["ingest", root, tmp_path / "scene"], capsys, "capture.json", "views: must be")
 
 
+MARKERS = {"dictionary": "DICT_4X4_50", "markers_x": 5, "markers_y": 5}
+
+
+@pytest.mark.parametrize(
+    ("meta", "needle"),
+    [
+        ({"markers": {**MARKERS, "markers_x": 0}}, "markers.markers_x: must be an integer >= 1"),
+        ({"markers": {**MARKERS, "marker_length_m": -1}}, "markers.marker_length_m"),
+        ({"markers": {**MARKERS, "markers_y": 11}}, "need more ids than DICT_4X4_50 has (50)"),
+        ({"markers": "aruco"}, "markers: must be an object"),
+        ({"bounding_sphere": {"radius": -1, "center": [0, 0]}}, "bounding_sphere must be"),
+        ({"visible": {"kind": "mosaic", "bits": 0}}, "visible.bits: must be a bit depth"),
+    ],
+)
+def test_capture_json_values_checked_before_calibrating(tmp_path, capsys, meta, needle):
+    root = _capture(tmp_path, **meta)
+    _fails(["ingest", root, tmp_path / "scene"], capsys, "capture.json", needle)
+
+
+def test_capture_angles_must_be_whole_degrees(tmp_path, capsys):
+    root = _capture(tmp_path)
+    meta = json.loads((root / "capture.json").read_text())
+    for bad in ("0,45,90", [0, 22.5, 45, 90]):
+        meta["thermal"]["polarizer_angles_deg"] = bad
+        (root / "capture.json").write_text(json.dumps(meta))
+        _fails(["calibrate", root], capsys, "thermal.polarizer_angles_deg: must be a list of whole")
+
+
 def test_capture_json_not_an_object(tmp_path, capsys):
     root = _capture(tmp_path)
     (root / "capture.json").write_text("[1, 2]")

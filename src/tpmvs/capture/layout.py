@@ -82,7 +82,17 @@ def _camera(d: Any, name: str) -> CameraSpec:
     kind = d.get("kind", "angles" if name == "thermal" else "intensity")
     if kind not in CAMERA_KINDS:
         raise InputError(f"{name}.kind", f"must be one of {CAMERA_KINDS}, got {kind!r}")
-    angles = [int(a) for a in d.get("polarizer_angles_deg", [0, 45, 90, 135])]
+    raw = d.get("polarizer_angles_deg", [0, 45, 90, 135])
+    if not isinstance(raw, list) or not all(
+        isinstance(a, (int, float)) and not isinstance(a, bool) and a == int(a) for a in raw
+    ):
+        raise InputError(
+            f"{name}.polarizer_angles_deg", f"must be a list of whole degrees, got {raw!r}"
+        )
+    angles = [int(a) for a in raw]
+    bits = d.get("bits", 8)
+    if isinstance(bits, bool) or not isinstance(bits, int) or not 1 <= bits <= 16:
+        raise InputError(f"{name}.bits", f"must be a bit depth from 1 to 16, got {bits!r}")
     if kind == "angles" and len({a % 180 for a in angles}) < 3:
         raise InputError(
             f"{name}.polarizer_angles_deg",
@@ -139,12 +149,35 @@ def load_capture(root: str | Path) -> Capture:
     for i in range(n):
         if not (root / "views" / f"{i:03d}").is_dir():
             raise SceneError(root / "views" / f"{i:03d}", f"missing: capture.json says {n} views")
+    _check_bounding_sphere(path, meta.get("bounding_sphere"))
+    if meta.get("markers") is not None:  # checked now, not after minutes of calibration
+        from tpmvs.capture.turntable import MarkerBoard
+
+        try:
+            MarkerBoard.from_dict(meta["markers"])
+        except InputError as e:
+            raise SceneError(path, str(e)) from e
     poses = meta.get("poses", "aruco")
     if poses != "aruco" and (not isinstance(poses, list) or len(poses) != n):
         raise SceneError(
             path, f"poses must be 'aruco' or a list of {n} 4x4 world-to-visible matrices"
         )
     return Capture(root, meta, thermal, visible, stereo, n, meta.get("markers"), poses)
+
+
+def _check_bounding_sphere(path: Path, bs: Any) -> None:
+    if bs is None:
+        return
+    ok = isinstance(bs, dict)
+    try:
+        ok = ok and float(bs["radius"]) > 0 and np.asarray(bs["center"], float).shape == (3,)
+        ok = ok and bool(np.all(np.isfinite(bs["center"])))
+    except (KeyError, TypeError, ValueError):
+        ok = False
+    if not ok:
+        raise SceneError(
+            path, f"bounding_sphere must be {{'center': [x, y, z], 'radius': r > 0}}, got {bs!r}"
+        )
 
 
 def read_image(path: Path) -> np.ndarray:

@@ -27,6 +27,14 @@ from scipy.spatial.transform import Rotation
 from tpmvs.errors import InputError, SceneError
 
 
+def _is_int(x: Any) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_pos(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0
+
+
 @dataclass(frozen=True)
 class MarkerBoard:
     """An ArUco grid board (``capture.json`` ``"markers"``)."""
@@ -49,10 +57,30 @@ class MarkerBoard:
             raise InputError(
                 "markers", "capture.json needs a 'markers' entry when poses are 'aruco'"
             )
+        if not isinstance(d, dict):
+            raise InputError("markers", f"must be an object, got {d!r}")
         b = cls(**{k: d[k] for k in cls.__dataclass_fields__ if k in d})
-        if not hasattr(cv2.aruco, b.dictionary):
+        if not isinstance(b.dictionary, str) or not hasattr(cv2.aruco, b.dictionary):
             raise InputError(
                 "markers.dictionary", f"{b.dictionary!r} is not an OpenCV ArUco dictionary"
+            )
+        rules = {
+            "markers_x": (_is_int(b.markers_x) and b.markers_x >= 1, "an integer >= 1"),
+            "markers_y": (_is_int(b.markers_y) and b.markers_y >= 1, "an integer >= 1"),
+            "first_id": (_is_int(b.first_id) and b.first_id >= 0, "an integer >= 0"),
+            "marker_length_m": (_is_pos(b.marker_length_m), "a length > 0 in metres"),
+            "marker_separation_m": (_is_pos(b.marker_separation_m), "a length > 0 in metres"),
+        }
+        for key, (ok, rule) in rules.items():
+            if not ok:
+                raise InputError(f"markers.{key}", f"must be {rule}, got {getattr(b, key)!r}")
+        dic = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, b.dictionary))
+        n_ids = len(dic.bytesList)
+        if b.first_id + b.markers_x * b.markers_y > n_ids:
+            raise InputError(
+                "markers",
+                f"{b.markers_x}x{b.markers_y} markers from id {b.first_id} need more ids "
+                f"than {b.dictionary} has ({n_ids})",
             )
         return b
 
