@@ -38,7 +38,10 @@ def test_images_at_angles(tmp_path):
     for name in ("s0", "aolp", "dolp", "aolp_dolp"):
         img = cv2.imread(str(out / f"{name}.png"), cv2.IMREAD_UNCHANGED)
         assert img.shape[:2] == s.shape[:2]
-    assert cv2.imread(str(out / "s0.png"), cv2.IMREAD_UNCHANGED).dtype == np.uint16
+    s0_png = cv2.imread(str(out / "s0.png"), cv2.IMREAD_UNCHANGED)
+    assert s0_png.dtype == np.uint16
+    lo, hi = s[..., 0].min(), s[..., 0].max()  # stretched linearly from min to max
+    np.testing.assert_allclose(s0_png / 65535.0, (s[..., 0] - lo) / (hi - lo), atol=1e-4)
 
 
 def test_raw_mosaic_with_mask(tmp_path):

@@ -2,10 +2,10 @@
 
 One input file is a raw 2×2 polarization mosaic (demosaiced with ``--layout``);
 three or more are images behind a polarizer at ``--angles``. Writes ``s0.png``
-(16-bit, scaled to the maximum), ``aolp.png`` (hue), ``dolp.png`` (grey),
-``aolp_dolp.png`` (hue = AoLP, value = DoLP), ``legend.png`` (the key of both,
-with the DoLP scale), optionally ``mask.png``, and
-``stokes.npz`` (``stokes`` (H, W, 3) float32, ``angles_deg``).
+(16-bit, linear from its minimum to its maximum, both printed), ``aolp.png``
+(hue), ``dolp.png`` (grey), ``aolp_dolp.png`` (hue = AoLP, value = DoLP),
+``legend.png`` (the key of both, with the DoLP scale), optionally ``mask.png``,
+and ``stokes.npz`` (``stokes`` (H, W, 3) float32, ``angles_deg``).
 """
 
 from __future__ import annotations
@@ -177,8 +177,9 @@ def run(args: argparse.Namespace) -> int:
     # one DoLP scale for both maps and the legend, taken on the object where masked
     vmax = dolp_scale(d[sel], args.dolp_max)
     out = args.out
-    top = float(s[..., 0].max())
-    save_png(out / "s0.png", s[..., 0] / top if top > 0 else s[..., 0], bits=16)
+    # a warm object sits on a background of similar radiance: stretch min..max
+    lo, hi = float(s[..., 0].min()), float(s[..., 0].max())
+    save_png(out / "s0.png", (s[..., 0] - lo) / (hi - lo) if hi > lo else 0 * s[..., 0], bits=16)
     save_png(out / "aolp.png", aolp_to_rgb(a, mask))
     save_png(out / "dolp.png", dolp_to_rgb(d, vmax, mask))
     save_png(out / "aolp_dolp.png", aolp_dolp_to_rgb(a, d, vmax, mask))
@@ -194,6 +195,7 @@ def run(args: argparse.Namespace) -> int:
         f"{len(angles)} polarizer images of {w}x{h} -> {out}/"
         "{s0,aolp,dolp,aolp_dolp,legend}.png, stokes.npz"
     )
+    print(f"s0.png: 0 = s0 {lo:.6g}, 65535 = s0 {hi:.6g} (linear)")
     print(
         f"median DoLP {np.median(d[sel]):.4f}, median s0 {np.median(s[..., 0][sel]):.4g}; "
         f"DoLP {vmax:.3g} is drawn at full brightness (--dolp-max)"
