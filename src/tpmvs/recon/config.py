@@ -176,7 +176,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
     vis=VisibilityConfig(n_steps=16),
     mesh_resolution=256,
-    max_minutes=9.0,
+    max_minutes=None,  # 800 steps: 3-6 CPU minutes; a wall cap would make results load-dependent
 )
 
 PRESETS: dict[str, TrainConfig] = {
