@@ -109,6 +109,26 @@ def test_extras_summary_and_contact_sheet(ingested):
     assert set(cal) >= {"thermal", "visible", "stereo"} and "rms_px" in cal["stereo"]
 
 
+def test_scene_and_extras_appear_together(ingested, monkeypatch):
+    """A failure while writing SCENE/capture/ (after the scene itself) keeps the old
+    scene whole and leaves no staging folder behind."""
+    import tpmvs.capture.ingest as ingest_module
+
+    cap, scene_dir, _ = ingested
+    before = {p.relative_to(scene_dir): p.stat().st_mtime_ns for p in scene_dir.rglob("*")}
+    siblings = set(scene_dir.parent.iterdir())
+
+    def broken_sheet(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(ingest_module, "contact_sheet", broken_sheet)
+    with pytest.raises(OSError, match="disk full"):
+        ingest_capture(cap, scene_dir, force=True)
+    after = {p.relative_to(scene_dir): p.stat().st_mtime_ns for p in scene_dir.rglob("*")}
+    assert after == before
+    assert set(scene_dir.parent.iterdir()) == siblings
+
+
 def test_existing_scene_is_refused_then_kept_on_failure(ingested, tmp_path, capsys):
     cap, scene_dir, _ = ingested
     before = (scene_dir / "scene.json").read_bytes()

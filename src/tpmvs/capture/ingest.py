@@ -147,6 +147,7 @@ def ingest_capture(
     """
     from tpmvs.data.io import write_scene
     from tpmvs.data.types import Modality, Scene
+    from tpmvs.data.writer import staged_folder
 
     scene_dir = Path(scene_dir)
     if scene_dir.exists() and not force:
@@ -189,7 +190,6 @@ def ingest_capture(
         "capture": str(Path(capture_dir).resolve()),
     }
     scene = Scene(scene_dir, scene_meta, mods["thermal"], mods.get("visible"))
-    write_scene(scene_dir, scene)
     report = IngestReport(scene_dir, calibration_to_dict(rig))
     if tt is not None:
         report.turntable = {
@@ -200,7 +200,9 @@ def ingest_capture(
             "axis_world": [0.0, 0.0, 1.0],
         }
     report.mask_pixels = {n: arrays[n][2].sum(axis=(1, 2)).astype(int).tolist() for n in names}
-    _write_extras(scene_dir, report, {n: arrays[n][1:3] for n in names})
+    with staged_folder(scene_dir) as staged:  # the scene and its extras appear together
+        write_scene(staged, scene)
+        _write_extras(staged, report, {n: arrays[n][1:3] for n in names})
     return report
 
 
@@ -224,7 +226,8 @@ def _write_extras(
     out.mkdir(exist_ok=True)
     _write_json(out / "calibration.json", report.calibration)
     stokes, masks = arrays["thermal"]
-    report.contact_sheet = contact_sheet(out / "aolp_contact_sheet.png", stokes, masks)
+    name = contact_sheet(out / "aolp_contact_sheet.png", stokes, masks).name
+    report.contact_sheet = report.scene / "capture" / name  # where it lands, not the staging
     _write_json(
         out / "ingest.json", {k: v for k, v in report.__dict__.items() if k != "calibration"}
     )

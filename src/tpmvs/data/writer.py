@@ -6,10 +6,12 @@ end, so a crash or an interrupt never leaves a half-written scene behind.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -72,6 +74,33 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
+
+
+@contextlib.contextmanager
+def staged_folder(path: str | Path) -> Iterator[Path]:
+    """Build a folder that appears at ``path`` only when it is complete.
+
+    Yields a path inside a hidden sibling folder; write everything there (e.g.
+    :func:`write_scene` then extra files). When the block succeeds the staged
+    folder replaces ``path`` (a previous scene there is removed); when it fails
+    the staged folder is deleted and ``path`` is untouched.
+
+    Raises:
+        SceneError: if ``path`` exists and is not a scene folder (or empty folder).
+    """
+    path = Path(path)
+    if path.exists() and not _replaceable(path):
+        raise SceneError(path, "exists and is not a tpmvs scene folder; refusing to replace it")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        base = Path(tempfile.mkdtemp(prefix=f".{path.name}.stage-", dir=path.parent))
+    except OSError as e:
+        raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
+    try:
+        yield base / path.name
+        _swap_into_place(base / path.name, path)
+    finally:
+        shutil.rmtree(base, ignore_errors=True)
 
 
 def _replaceable(path: Path) -> bool:
