@@ -272,3 +272,16 @@ def test_to_jsonable_matches_json_types():
     out = to_jsonable(x)
     assert out == {"1": [2, True], "p": "/x/y", "inf": None}
     assert json.loads(json.dumps(out, allow_nan=False)) == out
+
+
+def test_python_dash_m_runs_the_cli():
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "tpmvs", "validate", "/nonexistent/scene"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert r.returncode == 1 and "is not a folder" in r.stdout + r.stderr
