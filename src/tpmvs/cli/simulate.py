@@ -207,10 +207,11 @@ def run(args: argparse.Namespace) -> int:
     scene = simulate_scene(
         mesh, args.out, config, progress=not args.quiet, object_name=str(args.mesh)
     )
-    th = scene.thermal
+    th, vis = scene.thermal, scene.visible
+    also = "" if vis is None else f" and {vis.n_views} visible {vis.width}x{vis.height}"
     print(
-        f"wrote {args.out}: {th.n_views} thermal views {th.width}x{th.height}, "
-        f"{int(th.masks.sum(axis=(1, 2)).mean())} object pixels per view, "
+        f"wrote {args.out}: {th.n_views} thermal views {th.width}x{th.height}{also}, "
+        f"{int(th.masks.sum(axis=(1, 2)).mean())} thermal object pixels per view, "
         f"{scene.meta['simulation']['seconds']:.1f} s"
     )
     return 0
