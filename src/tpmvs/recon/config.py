@@ -138,13 +138,13 @@ def _build(cls, d: dict[str, Any], where: str):
 
 _SMALL = TrainConfig(
     field=FieldConfig(width=64, n_freqs=6),
-    epochs=30,
+    epochs=20,
     steps_per_epoch=20,
     batch_pixels=512,
     pixel_sampling="mask",
     sample_domain="sphere",
     lr=3e-3,
-    lr_final_factor=0.3,
+    lr_final_factor=0.1,
     silhouette_every=10,
     alpha_every=10,
     eikonal_points=256,
