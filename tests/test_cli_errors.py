@@ -89,7 +89,7 @@ def test_simulate_out_below_a_file(tmp_path, capsys):
     f = tmp_path / "file.txt"
     f.write_text("x")
     argv = ["simulate", "sphere", f / "scene", "--quiet", "--views", "1", "--resolution", "8", "8"]
-    _fails(argv, capsys, str(f / "scene"), "cannot be created")
+    _fails(argv, capsys, str(tmp_path), f"cannot create the folder: {f} is a file")
 
 
 def test_polarimetry_mask_of_pure_noise(tmp_path, capsys):
@@ -285,3 +285,16 @@ def test_python_dash_m_runs_the_cli():
         timeout=60,
     )
     assert r.returncode == 1 and "is not a folder" in r.stdout + r.stderr
+
+
+def test_read_stack_blames_the_frame_of_the_wrong_size(tmp_path):
+    from tpmvs.capture.layout import read_stack
+
+    paths = [tmp_path / f"090_{k}.tiff" for k in range(3)]
+    for p, shape in zip(paths, [(100, 100), (256, 320), (256, 320)]):
+        tifffile.imwrite(p, np.ones(shape, np.float32))
+    with pytest.raises(SceneError, match=r"090_0.tiff: is 100x100 pixels, the camera is 320x256"):
+        read_stack(paths, str(tmp_path), (320, 256))
+    with pytest.raises(SceneError, match=r"090_1.tiff: size \(320, 256\) differs from 090_0"):
+        read_stack(paths, str(tmp_path))  # without a known size: against the first frame
+    np.testing.assert_array_equal(read_stack(paths[1:], str(tmp_path), (320, 256)), 1.0)

@@ -26,14 +26,28 @@ FILE_MODE = 0o644
 """Permissions of written files (``mkstemp`` alone would make them private, 0600)."""
 
 
+def make_parent(path: str | os.PathLike) -> Path:
+    """Create the folder that will hold ``path`` (and its parents).
+
+    Raises:
+        SceneError: naming the folder, and the file that is in the way if one is.
+    """
+    parent = Path(path).parent
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        blocking = next((p for p in (parent, *parent.parents) if p.exists()), None)
+        if blocking is not None and not blocking.is_dir():
+            raise SceneError(parent, f"cannot create the folder: {blocking} is a file") from e
+        raise SceneError(parent, f"cannot create the folder ({e.strerror or e})") from e
+    return parent
+
+
 def _prepare(path: str | os.PathLike) -> Path:
     path = Path(path)
     if path.is_dir():
         raise SceneError(path, "is a folder; expected a file name to write")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise SceneError(path.parent, f"cannot create the folder ({e.strerror or e})") from e
+    make_parent(path)
     return path
 
 

@@ -215,18 +215,24 @@ def list_images(folder: Path, pattern: str = "*") -> list[Path]:
     return sorted(p for p in Path(folder).glob(pattern) if p.suffix.lower() in IMAGE_EXTS)
 
 
-def read_stack(paths: list[Path], what: str) -> np.ndarray:
+def read_stack(paths: list[Path], what: str, size: tuple[int, int] | None = None) -> np.ndarray:
     """Read frames of one size and return their mean ``(H, W)``.
 
+    Args:
+        paths: the frames.
+        what: folder named when there is no frame.
+        size: the expected ``(W, H)`` (e.g. the calibrated camera's), or None.
+
     Raises:
-        SceneError: naming the first file whose size differs from the first's.
+        SceneError: naming the first file whose size differs from ``size``, or
+            (without ``size``) from the first file's.
     """
     if not paths:
         raise SceneError(Path(what), "no frames found")
-    first = read_image(paths[0])
+    first = _sized(paths[0], size)
     acc = first.copy()
     for p in paths[1:]:
-        img = read_image(p)
+        img = _sized(p, size)
         if img.shape != first.shape:
             raise SceneError(
                 p,
@@ -234,6 +240,16 @@ def read_stack(paths: list[Path], what: str) -> np.ndarray:
             )
         acc += img
     return acc / len(paths)
+
+
+def _sized(path: Path, size: tuple[int, int] | None) -> np.ndarray:
+    img = read_image(path)
+    if size is not None and img.shape[::-1] != tuple(size):
+        w, h = size
+        raise SceneError(
+            path, f"is {img.shape[1]}x{img.shape[0]} pixels, the camera is {w}x{h} (W x H)"
+        )
+    return img
 
 
 def angle_frames(folder: Path, angles_deg: list[int]) -> dict[int, list[Path]]:

@@ -78,8 +78,7 @@ def thermal_images(capture: Capture, i: int, rad: Radiometry, size: tuple[int, i
     offset = read_stack(shutter, str(folder)) if shutter else rad.offset
     out = []
     for a in spec.angles_deg:
-        img = read_stack(groups[a], str(folder))
-        _check_size(img, size, groups[a][0])
+        img = read_stack(groups[a], str(folder), size)
         if offset is not None:
             if offset.shape != img.shape:
                 raise SceneError(
@@ -113,7 +112,9 @@ def visible_images(
         where = files[0]
     else:
         groups = angle_frames(folder, spec.angles_deg)
-        images = np.stack([read_stack(groups[a], str(folder)) for a in spec.angles_deg], axis=-1)
+        images = np.stack(
+            [read_stack(groups[a], str(folder), size) for a in spec.angles_deg], axis=-1
+        )
         angles = np.deg2rad(spec.angles_deg)
         where = groups[spec.angles_deg[0]][0]
     _check_size(images[..., 0], size, where)

@@ -20,7 +20,7 @@ import numpy as np
 import tifffile
 from tqdm import tqdm
 
-from tpmvs._atomic import to_jsonable
+from tpmvs._atomic import make_parent, to_jsonable
 from tpmvs.data import layout as L
 from tpmvs.data.types import FORMAT, Modality, Scene
 from tpmvs.errors import InputError, SceneError
@@ -57,8 +57,8 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
     mods = [m for m in (scene.thermal, scene.visible) if m is not None]
     if not mods:
         raise InputError("scene", "has no modality to write")
+    make_parent(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
     except OSError as e:
         raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
@@ -91,8 +91,8 @@ def staged_folder(path: str | Path) -> Iterator[Path]:
     path = Path(path)
     if path.exists() and not _replaceable(path):
         raise SceneError(path, "exists and is not a tpmvs scene folder; refusing to replace it")
+    make_parent(path)
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
         base = Path(tempfile.mkdtemp(prefix=f".{path.name}.stage-", dir=path.parent))
     except OSError as e:
         raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
