@@ -298,3 +298,17 @@ def test_read_stack_blames_the_frame_of_the_wrong_size(tmp_path):
     with pytest.raises(SceneError, match=r"090_1.tiff: size \(320, 256\) differs from 090_0"):
         read_stack(paths, str(tmp_path))  # without a known size: against the first frame
     np.testing.assert_array_equal(read_stack(paths[1:], str(tmp_path), (320, 256)), 1.0)
+
+
+def test_simulate_refuses_a_folder_of_other_files_before_rendering(tmp_path, capsys, monkeypatch):
+    import tpmvs.simulate
+
+    def no_render(*args, **kwargs):
+        raise AssertionError("rendered before refusing OUT")
+
+    monkeypatch.setattr(tpmvs.simulate, "simulate_scene", no_render)
+    other = tmp_path / "photos"
+    other.mkdir()
+    (other / "holiday.jpg").write_bytes(b"x")
+    _fails(["simulate", "sphere", other, "--quiet", "--force"], capsys, "not a tpmvs scene folder")
+    assert (other / "holiday.jpg").read_bytes() == b"x"
