@@ -312,3 +312,11 @@ def test_simulate_refuses_a_folder_of_other_files_before_rendering(tmp_path, cap
     (other / "holiday.jpg").write_bytes(b"x")
     _fails(["simulate", "sphere", other, "--quiet", "--force"], capsys, "not a tpmvs scene folder")
     assert (other / "holiday.jpg").read_bytes() == b"x"
+
+
+def test_ingest_refuses_a_non_scene_target_before_calibrating(tmp_path, capsys):
+    root = _capture(tmp_path)  # no calibration images: calibrating would fail
+    target = tmp_path / "notes.txt"
+    target.write_text("keep")
+    _fails(["ingest", root, target, "--force"], capsys, str(target), "not a tpmvs scene folder")
+    assert target.read_text() == "keep"

@@ -147,7 +147,7 @@ def ingest_capture(
     """
     from tpmvs.data.io import write_scene
     from tpmvs.data.types import Modality, Scene
-    from tpmvs.data.writer import staged_folder
+    from tpmvs.data.writer import check_replaceable, staged_folder
 
     scene_dir = Path(scene_dir)
     if scene_dir.exists() and not force:
@@ -155,6 +155,7 @@ def ingest_capture(
             scene_dir,
             "exists; pass --force to replace it (the old one is kept until the new is ready)",
         )
+    check_replaceable(scene_dir)  # now, not after minutes of calibration and posing
     capture = load_capture(capture_dir)
     rig = _rig(capture, recalibrate)
     Rv, tv, tt = _poses(capture, rig)

@@ -151,9 +151,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _check_out(out: Path, force: bool) -> None:
     """Refuse, before any rendering, to overwrite a real (ingested, hand-made) scene."""
+    from tpmvs.data.writer import check_replaceable
+
     meta = out / "scene.json"
-    if out.exists() and not (out.is_dir() and (meta.is_file() or not any(out.iterdir()))):
-        raise SceneError(out, "exists and is not a tpmvs scene folder; refusing to replace it")
+    check_replaceable(out)
     if force or not meta.is_file():
         return
     try:

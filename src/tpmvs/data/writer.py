@@ -52,8 +52,7 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
         SceneError: if ``path`` exists and is not a scene folder.
     """
     path = Path(path)
-    if path.exists() and not _replaceable(path):
-        raise SceneError(path, "exists and is not a tpmvs scene folder; refusing to replace it")
+    check_replaceable(path)
     mods = [m for m in (scene.thermal, scene.visible) if m is not None]
     if not mods:
         raise InputError("scene", "has no modality to write")
@@ -89,8 +88,7 @@ def staged_folder(path: str | Path) -> Iterator[Path]:
         SceneError: if ``path`` exists and is not a scene folder (or empty folder).
     """
     path = Path(path)
-    if path.exists() and not _replaceable(path):
-        raise SceneError(path, "exists and is not a tpmvs scene folder; refusing to replace it")
+    check_replaceable(path)
     make_parent(path)
     try:
         base = Path(tempfile.mkdtemp(prefix=f".{path.name}.stage-", dir=path.parent))
@@ -101,6 +99,17 @@ def staged_folder(path: str | Path) -> Iterator[Path]:
         _swap_into_place(base / path.name, path)
     finally:
         shutil.rmtree(base, ignore_errors=True)
+
+
+def check_replaceable(path: str | Path) -> None:
+    """Refuse to overwrite ``path`` unless it is absent, empty or a scene folder.
+
+    Raises:
+        SceneError: naming ``path`` if it exists and is anything else.
+    """
+    path = Path(path)
+    if path.exists() and not _replaceable(path):
+        raise SceneError(path, "exists and is not a tpmvs scene folder; refusing to replace it")
 
 
 def _replaceable(path: Path) -> bool:
