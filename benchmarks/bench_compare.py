@@ -116,6 +116,8 @@ def main() -> None:
   in bold.
 
 {(args.out / "table.md").read_text()}
+Figure (first seed, thermal view 0; best per object in magenta):
+
 ![comparison](../../docs/figures/compare.png)
 
 Raw numbers: `OUT/results.csv` ({len(rows)} rows).
