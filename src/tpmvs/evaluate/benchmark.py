@@ -14,12 +14,12 @@ from __future__ import annotations
 import copy
 import csv
 import io
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from tpmvs._atomic import atomic_write_text
 from tpmvs.errors import InputError
 from tpmvs.evaluate.report import write_json
 
@@ -319,9 +319,7 @@ def run_benchmark(
 
 
 def _write_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    atomic_write_text(path, text)
 
 
 def _write_csv(path: Path, rows: list[dict[str, Any]]) -> None:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from tpmvs._atomic import atomic_write_text
 from tpmvs.data.types import Scene
 from tpmvs.evaluate.normals import render_normal_map
 from tpmvs.evaluate.report import normals_to_rgb, save_figure
@@ -167,8 +168,4 @@ th{{text-align:left;padding-right:2em}} img{{max-width:100%}}</style></head>
     }</pre></details>
 </body></html>
 """
-    path = out_dir / "report.html"
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(page)
-    os.replace(tmp, path)
-    return path
+    return atomic_write_text(out_dir / "report.html", page)
