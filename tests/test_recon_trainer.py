@@ -132,3 +132,12 @@ def test_cli_reconstruct_on_a_scene_folder(scene, tmp_path):
     assert json.loads((out / "config.json").read_text())["epochs"] == 1
     assert main(["reconstruct", str(tmp_path / "nope"), str(out)]) == 1
     assert main(["reconstruct", *args, "--preset", "huge"]) == 1
+
+
+def test_learning_rate_schedule(scene):
+    run = T.Run(scene, tiny(lr=1e-3, lr_final_factor=0.1, lr_warmup_steps=4), torch.device("cpu"))
+    assert run.total_steps == 10
+    lrs = [run.lr_at(s) for s in range(10)]
+    assert lrs[0] == pytest.approx(0.25e-3 * 0.1**0.0)
+    assert lrs[3] == pytest.approx(1e-3 * 0.1**0.3)
+    assert lrs[9] == pytest.approx(1e-3 * 0.1**0.9)

@@ -45,6 +45,8 @@ class TrainConfig:
     """Share of in-mask pixels for ``pixel_sampling="mask"``."""
     lr: float = 1e-3
     """Adam learning rate."""
+    lr_warmup_steps: int = 0
+    """Linear learning-rate warm-up over this many iterations (0: none; SPEC §4 has none)."""
     lr_final_factor: float = 1.0
     """Learning rate at the end as a fraction of ``lr`` (exponential decay; 1: constant)."""
     lambda_silhouette: float = 50.0

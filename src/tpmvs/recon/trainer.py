@@ -136,7 +136,9 @@ class Run:
         self.step = int(st["step"])
 
     def lr_at(self, step: int) -> float:
-        return self.cfg.lr * self.cfg.lr_final_factor ** (step / max(self.total_steps, 1))
+        """Exponential decay to ``lr_final_factor`` after an optional linear warm-up."""
+        warm = min(1.0, (step + 1) / self.cfg.lr_warmup_steps) if self.cfg.lr_warmup_steps else 1.0
+        return warm * self.cfg.lr * self.cfg.lr_final_factor ** (step / max(self.total_steps, 1))
 
     def train_step(self) -> dict[str, float] | None:
         """One optimiser step; None if the loss or a gradient was not finite."""
