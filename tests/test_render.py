@@ -233,3 +233,19 @@ def test_bilinear_matches_scipy():
             maps[i, ..., 0].numpy(), [uv[:, i, 1].numpy(), uv[:, i, 0].numpy()], order=1
         )
         np.testing.assert_allclose(out[:, i, 0].numpy(), ref, atol=1e-12)
+
+
+def test_sphere_footprint_matches_world_geometry():
+    from tpmvs.geometry import pixel_grid
+    from tpmvs.render.views import sphere_footprint
+
+    scene = sphere_scene(n_views=2, width=40, height=30, normalized_radius=0.9)
+    views = ViewSet.from_modality(scene.thermal, dtype=D)
+    fp = sphere_footprint(views).numpy()
+    cam = scene.thermal.cameras[1]
+    o, d = pixel_rays(pixel_grid(40, 30), cam.K, cam.R, cam.t)
+    oc = o - views.offset
+    closest = np.linalg.norm(oc - (oc * d).sum(-1, keepdims=True) * d, axis=-1)
+    ref = closest < views.scale  # the world sphere that scale_mat maps the unit sphere to
+    assert 0 < ref.sum() < ref.size and np.array_equal(fp[1], ref)
+    assert fp[1][scene.thermal.masks[1]].all()

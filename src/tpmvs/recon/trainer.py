@@ -30,8 +30,7 @@ from tpmvs.recon.sampling import PixelSampler
 from tpmvs.recon.step import training_losses
 from tpmvs.recon.validate import validate_modality
 from tpmvs.render.normal_maps import render_normal_maps
-from tpmvs.render.tracing import sphere_chord
-from tpmvs.render.views import ViewSet
+from tpmvs.render.views import ViewSet, sphere_footprint
 
 
 @dataclass
@@ -62,18 +61,6 @@ def resolve_device(name: str) -> torch.device:
     if dev.type == "cuda" and not torch.cuda.is_available():
         raise InputError("device", "cuda requested but torch sees no CUDA device")
     return dev
-
-
-def sphere_footprint(views: ViewSet) -> torch.Tensor:
-    """``(V, H, W)`` bool: pixels whose rays meet the unit sphere."""
-    H, W = views.height, views.width
-    v, u = torch.meshgrid(torch.arange(H), torch.arange(W), indexing="ij")
-    uv = torch.stack([u, v], -1).reshape(-1, 2).to(views.K)
-    out = []
-    for i in range(views.n_views):
-        o, d = views.rays(torch.full((H * W,), i, device=uv.device), uv)
-        out.append(sphere_chord(o, d)[2].reshape(H, W))
-    return torch.stack(out)
 
 
 class Run:

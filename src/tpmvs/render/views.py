@@ -163,3 +163,21 @@ class ViewSet:
         m = maps.reshape(V, self.height * self.width, *maps.shape[3:])
         vid = torch.arange(V, device=flat.device).expand_as(flat)
         return m[vid, flat]
+
+
+def sphere_footprint(views: ViewSet) -> torch.Tensor:
+    """``(V, H, W)`` bool: pixels whose rays meet the unit sphere."""
+    from tpmvs.render.tracing import sphere_chord
+
+    H, W = views.height, views.width
+    v, u = torch.meshgrid(
+        torch.arange(H, device=views.K.device),
+        torch.arange(W, device=views.K.device),
+        indexing="ij",
+    )
+    uv = torch.stack([u, v], -1).reshape(-1, 2).to(views.K)
+    out = []
+    for i in range(views.n_views):
+        o, d = views.rays(torch.full((H * W,), i, device=uv.device), uv)
+        out.append(sphere_chord(o, d)[2].reshape(H, W))
+    return torch.stack(out)
