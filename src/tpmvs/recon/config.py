@@ -161,7 +161,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
         init_radius=0.6,
         grid_options={"n_levels": 5, "base_res": 16, "max_res": 128, "hidden": 64, "c2f_every": 60},
     ),
-    epochs=40,
+    epochs=24,  # 480 steps: spot degrades after ~500 (benchmarks/results/fast.md)
     steps_per_epoch=20,
     batch_pixels=2048,
     pixel_sampling="mask",
@@ -178,7 +178,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
     vis=VisibilityConfig(n_steps=16),
     mesh_resolution=256,
-    max_minutes=None,  # 800 steps: 3-6 CPU minutes; a wall cap would make results load-dependent
+    max_minutes=None,  # 3-4 CPU minutes; a wall cap would make results load-dependent
 )
 
 PRESETS: dict[str, TrainConfig] = {
