@@ -47,6 +47,7 @@ def run_one(
 ) -> dict:
     """Train one preset with mesh snapshots; return the curve of metrics."""
     from tpmvs.data import load_scene
+    from tpmvs.errors import InputError
     from tpmvs.evaluate import evaluate_run
     from tpmvs.recon import preset, reconstruct
     from tpmvs.recon.mesh import extract_mesh, write_mesh
@@ -65,7 +66,12 @@ def run_one(
         if due:
             last_t[0] = train_s
             d = out / f"snap_{step:06d}"
-            write_mesh(extract_mesh(field, scene.thermal.scale_mat, mesh_res), d / "mesh.ply")
+            try:
+                mesh = extract_mesh(field, scene.thermal.scale_mat, mesh_res)
+            except InputError as e:  # an early, diverged field may have no surface yet
+                print(f"step {step}: no mesh ({e})")
+                return
+            write_mesh(mesh, d / "mesh.ply")
             times[step] = train_s
 
     cfg = cfg.replace(log_every=min(cfg.log_every, max(1, steps_total // (4 * snapshots))))
