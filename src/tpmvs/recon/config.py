@@ -57,6 +57,8 @@ class TrainConfig:
     """Epochs between λ₁ decays."""
     lambda_eikonal: float = 0.1
     """Eikonal weight λ₂."""
+    lambda_tv: float = 0.0
+    """Weight of the field's ``tv_loss()`` smoothness prior (grid fields only; 0: off)."""
     eikonal_points: int | None = None
     """Uniform Eikonal samples in [-1, 1]³ per iteration; None: ``batch_pixels``."""
     alpha_init: float = 50.0

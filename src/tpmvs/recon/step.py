@@ -108,6 +108,10 @@ def training_losses(
     eik = eikonal_loss(torch.cat([surf.gradients, g_u]))
     total = sum(data.values()) + w.silhouette * sil + w.eikonal * eik
     logs = {k: float(v.detach()) for k, v in data.items()}
+    if cfg.lambda_tv > 0 and hasattr(field, "tv_loss"):
+        tv = field.tv_loss()
+        total = total + cfg.lambda_tv * tv
+        logs["tv"] = float(tv.detach())
     logs.update(
         silhouette=float(sil.detach()), eikonal=float(eik.detach()), total=float(total.detach())
     )
