@@ -20,7 +20,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("scene", type=Path, metavar="SCENE", help="scene folder (tpmvs-scene/1)")
     p.add_argument("out", type=Path, metavar="OUT", help="run folder to write")
-    p.add_argument("--preset", default="small", help="small | fast | paper (default: small)")
+    p.add_argument(
+        "--preset",
+        default="fast",
+        help="fast (CPU, minutes; default) | small (the paper's MLP at CPU size) "
+        "| paper (SPEC §4, meant for a GPU)",
+    )
     p.add_argument("--method", default=None, help="tpmvs | mvas | idr (default: tpmvs)")
     p.add_argument("--modality", default=None, help="thermal | visible (default: thermal)")
     p.add_argument("--device", default=None, help="auto | cpu | cuda (default: auto)")
