@@ -19,7 +19,8 @@ import numpy as np
 from tpmvs.evaluate.align import Alignment
 from tpmvs.evaluate.distances import load_mesh
 from tpmvs.evaluate.normals import angular_error_deg, render_normal_map
-from tpmvs.evaluate.report import normals_to_rgb, save_figure
+from tpmvs.evaluate.report import save_figure
+from tpmvs.polarimetry.colormap import normals_to_rgb, shade_normals
 
 BEST = "#d400d4"  # magenta, as in the paper
 
@@ -77,17 +78,6 @@ def _crop(mask: np.ndarray, margin: int = 3) -> tuple[slice, slice]:
     )
 
 
-def _shade(n_world: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Grey Lambertian picture of a normal map, lit from the upper left of the camera."""
-    light = np.array([-0.4, -0.5, -0.77])  # camera frame: towards the viewer, up, left
-    light /= np.linalg.norm(light)
-    n = n_world @ R.T
-    g = 0.15 + 0.85 * np.clip(n @ light, 0, 1)
-    rgb = np.repeat(g[..., None], 3, -1)
-    rgb[~np.isfinite(n).all(-1)] = 1.0
-    return rgb
-
-
 def _method_panels(run_dir: Path, metrics: dict[str, Any], scene: Any, view: int):
     """Shape picture, normal map and error map of one run in thermal view ``view``."""
     cam = scene.thermal.cameras[view]
@@ -102,7 +92,7 @@ def _method_panels(run_dir: Path, metrics: dict[str, Any], scene: Any, view: int
     both = np.isfinite(n).all(-1) & np.isfinite(gt).all(-1)
     err = np.full(n.shape[:2], np.nan)
     err[both] = angular_error_deg(n[both].astype(np.float64), gt[both].astype(np.float64))
-    return _shade(n, cam.R), normals_to_rgb(n, cam.R), err
+    return shade_normals(n, cam.R), normals_to_rgb(n, cam.R), err
 
 
 def comparison_figure(

@@ -8,6 +8,9 @@ from typing import Any
 import numpy as np
 
 from tpmvs._atomic import atomic_path, atomic_write_json
+from tpmvs.polarimetry.colormap import normals_to_rgb
+
+__all__ = ["normals_to_rgb", "save_error_map", "save_figure", "write_json"]
 
 
 def write_json(path: str | Path, data: dict[str, Any]) -> Path:
@@ -48,13 +51,3 @@ def save_error_map(
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04, label="angular error (deg)")
     fig.tight_layout()
     return save_figure(fig, path)
-
-
-def normals_to_rgb(normals_world: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` world normals to an 8-bit RGB picture in camera ``R``'s frame,
-    the usual ``(n + 1) / 2`` map with y and z flipped (up and towards the viewer
-    bright); NaN pixels are white."""
-    n = np.asarray(normals_world, np.float64) @ np.asarray(R).T * np.array([1.0, -1.0, -1.0])
-    rgb = np.clip((n + 1.0) * 127.5, 0, 255)
-    rgb[~np.isfinite(n).all(-1)] = 255
-    return rgb.astype(np.uint8)

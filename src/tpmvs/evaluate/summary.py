@@ -19,7 +19,8 @@ import numpy as np
 from tpmvs._atomic import atomic_write_text
 from tpmvs.data.types import Scene
 from tpmvs.evaluate.normals import render_normal_map
-from tpmvs.evaluate.report import normals_to_rgb, save_figure
+from tpmvs.evaluate.report import save_figure
+from tpmvs.polarimetry.colormap import normals_to_rgb, shade_normals
 
 
 def pick_views(n_views: int, k: int = 3) -> list[int]:
@@ -27,17 +28,6 @@ def pick_views(n_views: int, k: int = 3) -> list[int]:
     if n_views <= k:
         return list(range(n_views))
     return [round(i * n_views / k) % n_views for i in range(k)]
-
-
-def shade(normals_world: np.ndarray, light_cam: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """Grey Lambert shading of ``(H, W, 3)`` world normals, light given in the
-    camera frame; white off the surface."""
-    n_cam = np.asarray(normals_world, np.float64) @ np.asarray(R).T
-    light = np.asarray(light_cam, np.float64)
-    light = light / np.linalg.norm(light)
-    v = 0.15 + 0.85 * np.clip(n_cam @ light, 0.0, 1.0)
-    v = np.where(np.isfinite(v), v, 1.0)
-    return np.repeat(v[..., None], 3, axis=-1)
 
 
 def _load_pred_normals(run_dir: Path, i: int) -> np.ndarray | None:
@@ -100,7 +90,7 @@ def report_figure(scene: Scene, run_dir: Path, metrics: dict[str, Any], views: l
             panels[5] = err
         if mesh is not None:
             n_mesh, _ = render_normal_map(mesh, cam)
-            panels[6] = shade(n_mesh, (-0.4, -0.6, -1.0), cam.R)
+            panels[6] = shade_normals(n_mesh, cam.R)
         for c, img in enumerate(panels):
             ax = axes[r, c]
             ax.set_axis_off()

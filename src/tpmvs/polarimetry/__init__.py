@@ -7,7 +7,9 @@ from tpmvs.polarimetry.colormap import (
     aolp_to_rgb,
     dolp_scale,
     dolp_to_rgb,
+    normals_to_rgb,
     save_png,
+    shade_normals,
 )
 from tpmvs.polarimetry.legend import polarization_legend
 from tpmvs.polarimetry.mask import thermal_mask
@@ -34,10 +36,12 @@ __all__ = [
     "dolp_scale",
     "dolp_to_rgb",
     "mosaic",
+    "normals_to_rgb",
     "polarization_legend",
     "polarizer_images_from_stokes",
     "polarizer_matrix",
     "save_png",
+    "shade_normals",
     "stokes_from_polarizer_images",
     "thermal_mask",
 ]

@@ -145,3 +145,29 @@ def save_png(path: str | os.PathLike, image: Any, bits: int = 8) -> Path:
     if not ok:
         raise InputError("image", "PNG encoding failed")
     return atomic_write_bytes(path, buf.tobytes())
+
+
+def normals_to_rgb(normals_world: Any, R: Any) -> np.ndarray:
+    """``(H, W, 3)`` world-frame unit normals → 8-bit RGB in camera ``R``'s frame.
+
+    The usual ``(n + 1) / 2`` normal map with y and z flipped, so that normals
+    pointing up on screen and towards the viewer are bright; NaN pixels are white.
+    ``R`` is the ``(3, 3)`` world-to-camera rotation.
+    """
+    n = _np(normals_world, "normals_world").astype(np.float64)
+    n = n @ np.asarray(R, dtype=np.float64).T * np.array([1.0, -1.0, -1.0])
+    rgb = np.clip((n + 1.0) * 127.5, 0, 255)
+    rgb[~np.isfinite(n).all(-1)] = 255
+    return rgb.astype(np.uint8)
+
+
+def shade_normals(normals_world: Any, R: Any, light_cam: Any = (-0.4, -0.5, -0.77)) -> np.ndarray:
+    """Grey Lambert picture ``(H, W, 3)`` in [0, 1] of a world-frame normal map seen
+    by camera ``R``, lit from ``light_cam`` (camera frame; default: upper left,
+    towards the viewer); white where the normal is NaN (off the surface)."""
+    n = _np(normals_world, "normals_world").astype(np.float64) @ np.asarray(R, np.float64).T
+    light = np.asarray(light_cam, dtype=np.float64)
+    light = light / np.linalg.norm(light)
+    g = 0.15 + 0.85 * np.clip(n @ light, 0.0, 1.0)
+    g = np.where(np.isfinite(n).all(-1), g, 1.0)
+    return np.repeat(g[..., None], 3, axis=-1)

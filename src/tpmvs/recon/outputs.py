@@ -9,6 +9,7 @@ import numpy as np
 
 from tpmvs.data.types import Modality
 from tpmvs.geometry import normal_azimuth
+from tpmvs.polarimetry.colormap import aolp_to_rgb, normals_to_rgb
 from tpmvs.recon.checkpoint import atomic_write_bytes
 
 
@@ -18,20 +19,6 @@ def _png_bytes(rgb: np.ndarray) -> bytes:
     buf = io.BytesIO()
     matplotlib.image.imsave(buf, np.clip(rgb, 0, 1), format="png")
     return buf.getvalue()
-
-
-def normals_to_rgb(normals: np.ndarray) -> np.ndarray:
-    """``(H, W, 3)`` unit normals -> RGB in [0, 1] as ``(n + 1) / 2``; NaN -> black."""
-    rgb = (normals + 1) / 2
-    return np.nan_to_num(rgb, nan=0.0)
-
-
-def angle_to_rgb(angle: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Angles in ``[0, π)`` to a cyclic colour map (black where not ``valid``)."""
-    from matplotlib import colormaps
-
-    rgb = colormaps["twilight"](np.nan_to_num(angle % np.pi) / np.pi)[..., :3]
-    return np.where(valid[..., None], rgb, 0.0)
 
 
 def predicted_aolp(normals: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -60,17 +47,19 @@ def write_normal_maps(out_dir: Path, normals: np.ndarray, modality: Modality) ->
         buf = io.BytesIO()
         np.save(buf, n.astype(np.float32))
         atomic_write_bytes(out_dir / f"{i:03d}.npy", buf.getvalue())
-        atomic_write_bytes(out_dir / f"{i:03d}.png", _png_bytes(normals_to_rgb(n)))
+        atomic_write_bytes(
+            out_dir / f"{i:03d}.png", _png_bytes(normals_to_rgb(n, modality.cameras[i].R) / 255.0)
+        )
         valid = np.isfinite(n[..., 0])
         mask = np.asarray(modality.masks[i], dtype=bool)
         pred = predicted_aolp(n, modality.cameras[i].R)
-        row = [angle_to_rgb(pred, valid)]
+        row = [aolp_to_rgb(pred, valid)]
         if modality.aolp is not None:
             obs = np.asarray(modality.aolp[i])
             diff = np.abs((pred - obs + np.pi / 2) % np.pi - np.pi / 2) / (np.pi / 2)
             both = valid & mask
             row = [
-                angle_to_rgb(obs, mask),
+                aolp_to_rgb(obs, mask),
                 row[0],
                 np.where(both, np.nan_to_num(diff), 0)[..., None].repeat(3, -1),
             ]
