@@ -15,27 +15,17 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from tpmvs.errors import InputError, SceneError
+from tpmvs.data.meshes import read_mesh
+from tpmvs.errors import InputError
 
 
 def load_mesh(path: str | Path) -> trimesh.Trimesh:
-    """Read a triangle mesh (PLY, OBJ, ...) as one :class:`trimesh.Trimesh`.
+    """Read a triangle mesh (PLY, OBJ, ...) exactly as stored (no vertex merging).
 
     Raises:
         SceneError: if the file is missing, unreadable, or holds no triangles.
     """
-    path = Path(path)
-    if not path.is_file():
-        raise SceneError(path, "mesh file not found")
-    try:
-        mesh = trimesh.load(path, force="mesh", process=False)
-    except Exception as e:  # trimesh raises many kinds for a corrupt file
-        raise SceneError(path, f"cannot read mesh: {e}") from e
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise SceneError(path, "holds no triangles")
-    if not np.all(np.isfinite(mesh.vertices)):
-        raise SceneError(path, "has non-finite vertex coordinates")
-    return mesh
+    return read_mesh(path, process=False)
 
 
 def _check_mesh(mesh: trimesh.Trimesh, name: str) -> None:
