@@ -51,12 +51,13 @@ def run_one(
     from tpmvs.evaluate import evaluate_run
     from tpmvs.recon import preset, reconstruct
     from tpmvs.recon.mesh import extract_mesh, write_mesh
+    from tpmvs.recon.trainer import planned_steps
 
     scene = load_scene(scene_dir, modalities=("thermal",))
     cfg = preset(preset_name).replace(max_minutes=minutes, cpu_threads=threads, progress=False)
     if final_res is not None:  # the paper's 512³ marching cubes takes hours on a CPU
         cfg = cfg.replace(mesh_resolution=final_res, normal_maps=False)
-    steps_total = cfg.epochs * (cfg.steps_per_epoch or scene.thermal.n_views)
+    steps_total = planned_steps(scene, cfg)
     marks = {max(1, round(steps_total * (i + 1) / snapshots)) for i in range(snapshots)}
     last_t = [0.0]
     times: dict[int, float] = {}

@@ -33,14 +33,18 @@ class TrainConfig:
     epochs: int = 50
     """Number of epochs."""
     steps_per_epoch: int | None = None
-    """Iterations per epoch; None: the number of views."""
+    """Iterations per epoch; None: one pass over the sampling domain (MVAS's epoch:
+    ``ceil(domain pixels / batch_pixels)``)."""
     batch_pixels: int = 4096
     """Pixels per iteration, drawn from all views."""
     pixel_sampling: str = "uniform"
     """``uniform`` over all pixels, or ``mask``: ``mask_fraction`` from inside masks."""
     sample_domain: str = "image"
-    """Where uniform pixels come from: the whole ``image`` or the ``sphere``'s footprint
-    (pixels whose rays meet the unit sphere; the others carry no signal)."""
+    """Where uniform pixels come from: the whole ``image``, the ``sphere``'s footprint
+    (pixels whose rays meet the unit sphere; the others carry no signal) or the
+    mask grown by ``band_px`` pixels (``band``, what MVAS trains on)."""
+    band_px: int = 31
+    """Width of the background ring of ``sample_domain="band"`` (MVAS: 31 pixels)."""
     mask_fraction: float = 0.5
     """Share of in-mask pixels for ``pixel_sampling="mask"``."""
     lr: float = 1e-3
@@ -75,6 +79,9 @@ class TrainConfig:
     """``visibility="depth"``: iterations between depth-map refreshes."""
     depth_factor: int = 2
     """``visibility="depth"``: depth-map downsampling relative to the images."""
+    surface_points: str = "implicit"
+    """``implicit``: surface points move with θ (IDR's implicit-differentiation formula);
+    ``detached``: normals are taken at the traced points held fixed (MVAS's code)."""
     tsc_weighting: str = "none"
     """``none`` or ``reliability`` (``tpmvs.recon.reliability.aolp_reliability`` weights)."""
     reliability_noise: float | None = None
@@ -186,7 +193,8 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
 PRESETS: dict[str, TrainConfig] = {
     "small": _SMALL,
     "fast": _FAST,
-    "paper": TrainConfig(mesh_resolution=512),
+    # SPEC §4 in MVAS's framework: an epoch is one pass over the masks grown by 31 px
+    "paper": TrainConfig(sample_domain="band", mesh_resolution=512),
 }
 """Named presets; :func:`preset` returns a private copy."""
 

@@ -53,6 +53,11 @@ class PixelSampler:
             g = torch.cat([self.inside[pick], g])
         return g // self.n_pix, g % self.n_pix
 
+    def steps_per_pass(self, batch: int) -> int:
+        """Batches of ``batch`` pixels in one pass over the domain (an MVAS epoch)."""
+        size = self.n_views * self.n_pix if self.domain is None else self.domain.numel()
+        return max(1, -(-size // max(int(batch), 1)))
+
     def uniform_points(self, n: int) -> torch.Tensor:
         """``(n, 3)`` float32 points uniform in ``[-1, 1]³`` (Eikonal samples)."""
         return torch.rand((n, 3), generator=self.gen) * 2 - 1

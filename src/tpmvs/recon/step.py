@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from tpmvs.errors import InputError
 from tpmvs.fields.base import SDFField
 from tpmvs.recon.config import TrainConfig
 from tpmvs.recon.losses import eikonal_loss, silhouette_loss, step_schedule
@@ -59,7 +60,14 @@ def build_surface(
     hits = trace_rays(field, batch.origins, batch.dirs, cfg.trace, need_min=~batch.mask)
     obj = hits.hit & batch.mask
     sel = obj.nonzero().squeeze(1)
-    x = differentiable_surface_points(field, hits.points[sel], batch.dirs[sel])
+    if cfg.surface_points == "implicit":
+        x = differentiable_surface_points(field, hits.points[sel], batch.dirs[sel])
+    elif cfg.surface_points == "detached":
+        x = hits.points[sel].detach()
+    else:
+        raise InputError(
+            "surface_points", f"use 'implicit' or 'detached', got {cfg.surface_points!r}"
+        )
     _, g = field.sdf_and_gradient(x, create_graph=True)
     feat = field.sdf_and_feature(x)[1] if field.feature_dim else x.new_zeros((x.shape[0], 0))
     normals = F.normalize(g, dim=1)

@@ -30,7 +30,7 @@ from tpmvs.recon.sampling import PixelSampler
 from tpmvs.recon.step import training_losses
 from tpmvs.recon.validate import validate_modality
 from tpmvs.render.normal_maps import render_normal_maps
-from tpmvs.render.views import ViewSet, sphere_footprint
+from tpmvs.render.views import ViewSet, mask_band, sphere_footprint
 
 
 @dataclass
@@ -63,6 +63,30 @@ def resolve_device(name: str) -> torch.device:
     return dev
 
 
+def sampling_domain(views: ViewSet, cfg: TrainConfig) -> torch.Tensor | None:
+    """``(V, H, W)`` bool domain of the uniform pixel share (None: whole images)."""
+    if cfg.sample_domain == "sphere":
+        return sphere_footprint(views)
+    if cfg.sample_domain == "band":
+        return mask_band(views, cfg.band_px)
+    if cfg.sample_domain != "image":
+        raise InputError(
+            "sample_domain", f"use 'image', 'sphere' or 'band', got {cfg.sample_domain!r}"
+        )
+    return None
+
+
+def planned_steps(scene: Scene, cfg: TrainConfig) -> int:
+    """Iterations a run of ``cfg`` on ``scene`` will make (``epochs × steps_per_epoch``)."""
+    if cfg.steps_per_epoch:
+        return cfg.epochs * cfg.steps_per_epoch
+    views = ViewSet.from_modality(scene.modality(cfg.modality), torch.device("cpu"))
+    sampler = PixelSampler(
+        views.masks, cfg.pixel_sampling, cfg.mask_fraction, cfg.seed, sampling_domain(views, cfg)
+    )
+    return cfg.epochs * sampler.steps_per_pass(cfg.batch_pixels)
+
+
 class Run:
     """State of one training run (field, method, optimiser, sampler)."""
 
@@ -81,15 +105,16 @@ class Run:
         self.modules = {"field": self.field, "extras": self.extras}
         params = list(self.field.parameters()) + list(self.extras.parameters())
         self.optim = torch.optim.Adam(params, lr=cfg.lr)
-        domain = None
-        if cfg.sample_domain == "sphere":
-            domain = sphere_footprint(self.views)
-        elif cfg.sample_domain != "image":
-            raise InputError("sample_domain", f"use 'image' or 'sphere', got {cfg.sample_domain!r}")
         self.sampler = PixelSampler(
-            self.views.masks, cfg.pixel_sampling, cfg.mask_fraction, cfg.seed, domain
+            self.views.masks,
+            cfg.pixel_sampling,
+            cfg.mask_fraction,
+            cfg.seed,
+            sampling_domain(self.views, cfg),
         )
-        self.steps_per_epoch = cfg.steps_per_epoch or self.views.n_views
+        self.steps_per_epoch = cfg.steps_per_epoch or self.sampler.steps_per_pass(
+            cfg.batch_pixels
+        )
         self.total_steps = cfg.epochs * self.steps_per_epoch
         self.step = 0
         self.depth_vis = None

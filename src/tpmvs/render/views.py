@@ -181,3 +181,20 @@ def sphere_footprint(views: ViewSet) -> torch.Tensor:
         o, d = views.rays(torch.full((H * W,), i, device=uv.device), uv)
         out.append(sphere_chord(o, d)[2].reshape(H, W))
     return torch.stack(out)
+
+
+def mask_band(views: ViewSet, band_px: int) -> torch.Tensor:
+    """``(V, H, W)`` bool: the masks grown by ``band_px`` pixels (city-block distance).
+
+    MVAS draws its training pixels from this domain: the object plus a ring
+    of background wide enough for the silhouette term to carve the hull.
+    """
+    if band_px < 0:
+        from tpmvs.errors import InputError
+
+        raise InputError("band_px", f"must be >= 0, got {band_px}")
+    m = views.masks.to(torch.float32)[:, None]
+    kernel = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 1.0], [0.0, 1.0, 0.0]], device=m.device)
+    for _ in range(int(band_px)):
+        m = (torch.nn.functional.conv2d(m, kernel[None, None], padding=1) > 0).to(m.dtype)
+    return m[:, 0].bool()
