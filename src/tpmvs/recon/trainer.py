@@ -112,9 +112,7 @@ class Run:
             cfg.seed,
             sampling_domain(self.views, cfg),
         )
-        self.steps_per_epoch = cfg.steps_per_epoch or self.sampler.steps_per_pass(
-            cfg.batch_pixels
-        )
+        self.steps_per_epoch = cfg.steps_per_epoch or self.sampler.steps_per_pass(cfg.batch_pixels)
         self.total_steps = cfg.epochs * self.steps_per_epoch
         self.step = 0
         self.depth_vis = None
