@@ -320,3 +320,36 @@ def test_ingest_refuses_a_non_scene_target_before_calibrating(tmp_path, capsys):
     target.write_text("keep")
     _fails(["ingest", root, target, "--force"], capsys, str(target), "not a tpmvs scene folder")
     assert target.read_text() == "keep"
+
+
+def _reconstruct_args(*extra):
+    import argparse
+
+    from tpmvs.cli import reconstruct as R
+
+    ap = argparse.ArgumentParser()
+    R.register(ap.add_subparsers())
+    return R, ap.parse_args(["reconstruct", "scene", "out", *extra])
+
+
+def test_reconstruct_set_overrides_nested_options():
+    R, args = _reconstruct_args(
+        "--preset", "paper", "--set", "lr=1e-4", "--set", "surface_points=detached",
+        "--set", "field.width=256", "--set", "max_minutes=null", "--epochs", "3",
+    )  # fmt: skip
+    cfg = R.build_config(args)
+    assert cfg.lr == 1e-4 and cfg.surface_points == "detached" and cfg.field.width == 256
+    assert cfg.max_minutes is None and cfg.epochs == 3
+    assert cfg.field.n_freqs == 10  # untouched nested options keep the preset's value
+
+
+@pytest.mark.parametrize(
+    "item, needle", [("lr", "KEY=VALUE"), ("learning_rate=1", "learning_rate"),
+                     ("field.depht=4", "depht")],
+)  # fmt: skip
+def test_reconstruct_set_names_a_bad_override(item, needle):
+    from tpmvs.errors import InputError
+
+    R, args = _reconstruct_args("--set", item)
+    with pytest.raises(InputError, match=needle):
+        R.build_config(args)

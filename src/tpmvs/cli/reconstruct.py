@@ -37,6 +37,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=None, help="random seed")
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument("--config", type=Path, default=None, help="JSON file of option overrides")
+    p.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one TrainConfig option (repeatable; dots for nested ones), "
+        "e.g. --set lr=1e-4 --set surface_points=detached --set field.width=256",
+    )
     p.add_argument("--tensorboard", action="store_true", help="write a TensorBoard log")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -54,6 +63,8 @@ def build_config(args: argparse.Namespace):
         except (OSError, ValueError) as e:
             raise SceneError(args.config, f"not a readable JSON file ({e})") from e
         cfg = TrainConfig.from_dict(_merge(cfg.to_dict(), overrides))
+    if args.overrides:
+        cfg = TrainConfig.from_dict(_merge(cfg.to_dict(), parse_overrides(args.overrides)))
     flags = {
         "method": args.method,
         "modality": args.modality,
@@ -71,6 +82,33 @@ def build_config(args: argparse.Namespace):
     if args.no_progress:
         cfg.progress = False
     return cfg
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["lr=1e-4", "field.width=256"]`` → ``{"lr": 1e-4, "field": {"width": 256}}``.
+
+    Values are read as JSON (numbers, ``true``, ``null``, lists); anything else is
+    a string. Unknown keys are reported by :meth:`TrainConfig.from_dict`.
+    """
+    from tpmvs.errors import InputError
+
+    out: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        *path, last = key.strip().split(".")
+        node = out
+        for part in path:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise InputError("--set", f"{key!r} conflicts with an earlier --set")
+        node[last] = value
+    return out
 
 
 def _merge(base: dict, over: dict) -> dict:
