@@ -96,3 +96,11 @@ def test_detached_points_are_the_same_points_without_the_implicit_term(scene):
         build_surface(
             run.field, make_method("tpmvs"), run.views, batch, _tiny(surface_points="x"), None
         )
+
+
+def test_surface_watch_warns_once_after_patience_iterations_without_hits():
+    w = T.SurfaceWatch(patience=3)
+    assert [w.update(h, i) for i, h in enumerate([0.0, 0.0, 0.5, 0.0, 0.0])] == [None] * 5
+    msg = w.update(0.0, 5)  # the third miss in a row
+    assert msg is not None and "iteration 5" in msg and "lr=1e-4" in msg
+    assert w.update(0.0, 6) is None  # once only

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import json
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,6 +49,31 @@ class ReconResult:
     history: list[dict[str, float]] = field(default_factory=list)
     rollbacks: int = 0
     train_s: float = 0.0
+
+
+class SurfaceWatch:
+    """Notices a run that has lost its surface (no in-mask ray hits it).
+
+    ``update(hits, step)`` returns a warning the first time ``hits`` (the share
+    of in-mask rays that hit the zero level set) has stayed below ``threshold``
+    for ``patience`` consecutive iterations, and None otherwise.
+    """
+
+    def __init__(self, patience: int = 5, threshold: float = 0.01) -> None:
+        self.patience, self.threshold = patience, threshold
+        self.run_length, self.warned = 0, False
+
+    def update(self, hits: float, step: int) -> str | None:
+        self.run_length = self.run_length + 1 if hits < self.threshold else 0
+        if self.warned or self.run_length < self.patience:
+            return None
+        self.warned = True
+        return (
+            f"warning: at iteration {step} no ray inside the masks has hit the surface for "
+            f"{self.run_length} iterations: the field has diverged or collapsed. If it does not "
+            "recover, try --set lr=1e-4 or --set surface_points=detached "
+            "(docs/reconstruction.md)"
+        )
 
 
 def resolve_device(name: str) -> torch.device:
@@ -219,6 +245,7 @@ def reconstruct(
     atomic_write_bytes(out / "config.json", json.dumps(resolved, indent=2).encode())
     writer = _tensorboard(out) if config.tensorboard else None
     history, rollbacks = [], 0
+    watch = SurfaceWatch()
     snap = Snapshot()
     snap.take(run.modules, run.optim)
     last_ckpt = time.monotonic()
@@ -245,6 +272,9 @@ def reconstruct(
                     raise TpmvsError(f"training diverged (non-finite loss {rollbacks} times)")
                 continue
             bar.update(1)
+            lost = watch.update(logs["hits"], run.step)
+            if lost is not None:
+                tqdm.write(lost, file=sys.stderr)
             if run.step % config.log_every == 0 or run.step == run.total_steps:
                 logs["step"] = run.step
                 logs["train_s"] = clock()
