@@ -138,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
 
     from tpmvs.data.io import load_scene
+    from tpmvs.errors import InputError
     from tpmvs.recon.config import preset
     from tpmvs.recon.trainer import Run
 
@@ -166,12 +167,16 @@ def main(argv: list[str] | None = None) -> int:
         if logs is None:
             rollbacks += 1
         if run.step >= run.total_steps or train_s >= 60 * marks[0]:
-            m = evaluate_now(run, out / f"t{len(curve):02d}", scene, cfg.mesh_resolution)
+            try:
+                m = evaluate_now(run, out / f"t{len(curve):02d}", scene, cfg.mesh_resolution)
+            except InputError as e:  # a diverged field may have no zero level set
+                m = {"mesh_s": float("nan"), "chamfer_rel": float("nan"),
+                     "normal_mae_deg": float("nan"), "error": str(e)}  # fmt: skip
             m.update(minutes=train_s / 60, wall_minutes=wall_s / 60, steps=run.step)
             curve.append(m)
             print(f"| {label} | {m['minutes']:.2f} | {m['wall_minutes']:.2f} | {run.step} | "
-                  f"{100 * m['chamfer_rel']:.3f} | {m['normal_mae_deg']:.2f} | {m['mesh_s']:.1f} |",
-                  flush=True)  # fmt: skip
+                  f"{100 * m['chamfer_rel']:.3f} | {m['normal_mae_deg']:.2f} | {m['mesh_s']:.1f} |"
+                  + (f" no surface: {m['error']}" if "error" in m else ""), flush=True)  # fmt: skip
             marks.pop(0)
             if run.step >= run.total_steps:
                 break
