@@ -27,7 +27,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "':material' (plastic, ceramic, glass, black_plastic, conductor)",
     )
     p.add_argument("--methods", default="tpmvs,mvas,idr", help="comma-separated (tpmvs,mvas,idr)")
-    p.add_argument("--preset", choices=sorted(BENCH_PRESETS), default="cpu", help="budget (cpu)")
+    p.add_argument(
+        "--preset",
+        choices=sorted(BENCH_PRESETS),
+        default="cpu",
+        help="budget: tiny (tests), cpu (small MLP, 12 views 160×128; default), "
+        "fast (fast preset, 24 views 320×256), paper (SPEC §4)",
+    )
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--epochs", type=int, default=None, help="override the preset's epochs")
     p.add_argument("--steps-per-epoch", type=int, default=None, help="override steps per epoch")

@@ -111,9 +111,15 @@ BENCH_PRESETS: dict[str, BenchPreset] = {
         {"epochs": 12, "steps_per_epoch": 20, "mesh_resolution": 128},
         30_000,
     ),
+    "fast": BenchPreset(
+        24, (320, 256), 12.0, (306, 256), 16, "fast", {"tsc_weighting": "none"}, 50_000
+    ),
     "paper": BenchPreset(24, (320, 256), 12.0, (612, 512), 64, "paper", {}, 50_000),
 }
-"""``tiny``: the test's few steps; ``cpu``: a laptop budget; ``paper``: SPEC §4."""
+"""``tiny``: the test's few steps; ``cpu``: a laptop budget with the ``small`` MLP;
+``fast``: the paper's 24 views 320×256 trained with the ``fast`` preset (its grid
+field, unweighted TSC so that tpmvs and MVAS share the paper's loss); ``paper``:
+SPEC §4."""
 
 
 def parse_object(spec: str) -> BenchObject:
