@@ -15,8 +15,9 @@ MESH=${TPMVS_SHARED:-../shared}/data/meshes/spot.obj
 [ -d "$OUT/scene" ] || tpmvs simulate "$MESH" "$OUT/scene" --quiet
 EVAL="$(python -c "m=$MIN; print(' '.join(str(round(m*f,2)) for f in (0.25, 0.5, 1.0)))")"
 for p in fast paper; do
+  # snapshots at 256³ for both (the paper preset's 512³ would eat the lease)
   python benchmarks/bench_fast.py "$OUT/scene" --preset "$p" --clock wall --minutes "$MIN" \
-    --eval-at $EVAL --out "$OUT/$p" --label "$p" | tee "$OUT/$p.md"
+    --eval-at $EVAL --set mesh_resolution=256 --out "$OUT/$p" --label "$p" | tee "$OUT/$p.md"
 done
 { echo "GPU: $(cat "$OUT/gpu.txt"), date $(date -u +%F), scene $MESH, $MIN wall min per preset"; cat "$OUT/fast.md" "$OUT/paper.md"; } > "$OUT/summary.md"
 cat "$OUT/summary.md"
