@@ -104,3 +104,17 @@ def test_surface_watch_warns_once_after_patience_iterations_without_hits():
     msg = w.update(0.0, 5)  # the third miss in a row
     assert msg is not None and "iteration 5" in msg and "lr=1e-4" in msg
     assert w.update(0.0, 6) is None  # once only
+
+
+def test_tile_places_every_panel_row_major():
+    from tpmvs.recon.outputs import tile
+
+    panels = [np.full((4, 12, 3), k / 10) for k in range(7)]
+    out = tile(panels, gutter=2)
+    cols = round(np.sqrt(7 * 4 / 12))  # 2 columns, 4 rows
+    assert out.shape == (4 * 4 + 3 * 2, cols * 12 + (cols - 1) * 2, 3)
+    for k in range(7):
+        r, c = divmod(k, cols)
+        np.testing.assert_array_equal(out[r * 6 : r * 6 + 4, c * 14 : c * 14 + 12], k / 10)
+    assert (out[18:22, 14:26] == 0).all()  # the empty eighth cell is black
+    assert (out[4:6] == 0.5).all()  # gutters are grey
