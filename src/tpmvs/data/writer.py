@@ -57,10 +57,7 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
     if not mods:
         raise InputError("scene", "has no modality to write")
     make_parent(path)
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
-    except OSError as e:
-        raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
+    tmp = _sibling_tempdir(path, "tmp")
     try:
         entries = {m.name: _write_modality(tmp, m) for m in mods}
         _write_gt(tmp, scene, gt_mesh)
@@ -73,6 +70,15 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
+
+
+def _sibling_tempdir(path: Path, tag: str) -> Path:
+    """A new hidden folder ``.<name>.<tag>-XXXX`` beside ``path`` (same file system,
+    so the final rename is atomic)."""
+    try:
+        return Path(tempfile.mkdtemp(prefix=f".{path.name}.{tag}-", dir=path.parent))
+    except OSError as e:
+        raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
 
 
 @contextlib.contextmanager
@@ -90,10 +96,7 @@ def staged_folder(path: str | Path) -> Iterator[Path]:
     path = Path(path)
     check_replaceable(path)
     make_parent(path)
-    try:
-        base = Path(tempfile.mkdtemp(prefix=f".{path.name}.stage-", dir=path.parent))
-    except OSError as e:
-        raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
+    base = _sibling_tempdir(path, "stage")
     try:
         yield base / path.name
         _swap_into_place(base / path.name, path)
