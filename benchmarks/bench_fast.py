@@ -29,36 +29,12 @@ from pathlib import Path
 import torch
 
 
-def parse_value(text: str):
-    """``"1e-3"`` -> 1e-3, ``"true"`` -> True, ``"null"`` -> None, else the string."""
-    low = text.lower()
-    if low in ("true", "false"):
-        return low == "true"
-    if low == "null":
-        return None
-    for cast in (int, float):
-        try:
-            return cast(text)
-        except ValueError:
-            pass
-    return text
-
-
 def apply_overrides(cfg, items: list[str]):
-    """``key=value`` (nested with dots, e.g. ``field.grid_options.max_res=96``)."""
-    for item in items:
-        key, _, value = item.partition("=")
-        *path, last = key.split(".")
-        obj = cfg
-        for p in path:
-            obj = obj[p] if isinstance(obj, dict) else getattr(obj, p)
-        if isinstance(obj, dict):
-            obj[last] = parse_value(value)
-        else:
-            if not hasattr(obj, last):
-                raise SystemExit(f"--set {item}: no option {last!r}")
-            setattr(obj, last, parse_value(value))
-    return cfg
+    """``key=value`` overrides, nested with dots (``field.grid_options.max_res=96``):
+    the same parser as ``tpmvs reconstruct --set``."""
+    from tpmvs.recon.config import with_overrides
+
+    return with_overrides(cfg, items)
 
 
 def evaluate_now(run, out: Path, scene, resolution: int) -> dict:

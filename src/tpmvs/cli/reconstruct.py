@@ -54,7 +54,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def build_config(args: argparse.Namespace):
     """The preset, then ``--config`` overrides, then the individual flags."""
     from tpmvs.errors import SceneError
-    from tpmvs.recon.config import TrainConfig, preset
+    from tpmvs.recon.config import TrainConfig, merge_dicts, preset, with_overrides
 
     cfg = preset(args.preset)
     if args.config is not None:
@@ -62,9 +62,9 @@ def build_config(args: argparse.Namespace):
             overrides = json.loads(Path(args.config).read_text())
         except (OSError, ValueError) as e:
             raise SceneError(args.config, f"not a readable JSON file ({e})") from e
-        cfg = TrainConfig.from_dict(_merge(cfg.to_dict(), overrides))
+        cfg = TrainConfig.from_dict(merge_dicts(cfg.to_dict(), overrides))
     if args.overrides:
-        cfg = TrainConfig.from_dict(_merge(cfg.to_dict(), parse_overrides(args.overrides)))
+        cfg = with_overrides(cfg, args.overrides)
     flags = {
         "method": args.method,
         "modality": args.modality,
@@ -82,40 +82,6 @@ def build_config(args: argparse.Namespace):
     if args.no_progress:
         cfg.progress = False
     return cfg
-
-
-def parse_overrides(items: list[str]) -> dict:
-    """``["lr=1e-4", "field.width=256"]`` → ``{"lr": 1e-4, "field": {"width": 256}}``.
-
-    Values are read as JSON (numbers, ``true``, ``null``, lists); anything else is
-    a string. Unknown keys are reported by :meth:`TrainConfig.from_dict`.
-    """
-    from tpmvs.errors import InputError
-
-    out: dict = {}
-    for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or not key.strip():
-            raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
-        try:
-            value = json.loads(text)
-        except ValueError:
-            value = text
-        *path, last = key.strip().split(".")
-        node = out
-        for part in path:
-            node = node.setdefault(part, {})
-            if not isinstance(node, dict):
-                raise InputError("--set", f"{key!r} conflicts with an earlier --set")
-        node[last] = value
-    return out
-
-
-def _merge(base: dict, over: dict) -> dict:
-    out = dict(base)
-    for k, v in over.items():
-        out[k] = _merge(base[k], v) if isinstance(v, dict) and isinstance(base.get(k), dict) else v
-    return out
 
 
 def run(args: argparse.Namespace) -> int:

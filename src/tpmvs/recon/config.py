@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 from dataclasses import dataclass
 from typing import Any
 
@@ -210,3 +211,46 @@ def preset(name: str) -> TrainConfig:
     if name not in PRESETS:
         raise InputError("preset", f"unknown preset {name!r}; use one of {sorted(PRESETS)}")
     return copy.deepcopy(PRESETS[name])
+
+
+def parse_overrides(items: list[str]) -> dict:
+    """``["lr=1e-4", "field.width=256"]`` → ``{"lr": 1e-4, "field": {"width": 256}}``.
+
+    Values are read as JSON (numbers, ``true``, ``null``, lists); anything else is
+    a string. Unknown keys are reported by :meth:`TrainConfig.from_dict`.
+    """
+    out: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
+        try:
+            value = json.loads(text)
+        except ValueError:
+            value = text
+        *path, last = key.strip().split(".")
+        node = out
+        for part in path:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise InputError("--set", f"{key!r} conflicts with an earlier --set")
+        node[last] = value
+    return out
+
+
+def merge_dicts(base: dict, over: dict) -> dict:
+    """``base`` with ``over`` laid on top, nested mappings merged key by key."""
+    out = dict(base)
+    for k, v in over.items():
+        nested = isinstance(v, dict) and isinstance(base.get(k), dict)
+        out[k] = merge_dicts(base[k], v) if nested else v
+    return out
+
+
+def with_overrides(cfg: TrainConfig, items: list[str]) -> TrainConfig:
+    """``cfg`` with ``KEY=VALUE`` overrides (``tpmvs reconstruct --set``) applied.
+
+    Raises:
+        InputError: for a malformed item or an unknown key.
+    """
+    return TrainConfig.from_dict(merge_dicts(cfg.to_dict(), parse_overrides(items)))
