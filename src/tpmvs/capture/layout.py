@@ -6,7 +6,6 @@ raises :class:`~tpmvs.errors.SceneError` naming the file at fault.
 
 from __future__ import annotations
 
-import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +14,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from tpmvs._safe_json import read_json
 from tpmvs.capture.boards import BoardSpec
 from tpmvs.errors import InputError, SceneError
 
@@ -125,12 +125,7 @@ def load_capture(root: str | Path) -> Capture:
     path = root / "capture.json"
     if not path.is_file():
         raise SceneError(path, "missing: a capture folder needs a capture.json (docs/capture.md)")
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise SceneError(path, f"cannot be read as JSON ({e})") from e
-    if not isinstance(meta, dict):
-        raise SceneError(path, f"must hold a JSON object, got {type(meta).__name__}")
+    meta = read_json(path)
     if meta.get("format") != CAPTURE_FORMAT:
         raise SceneError(path, f"format must be {CAPTURE_FORMAT!r}, got {meta.get('format')!r}")
     try:

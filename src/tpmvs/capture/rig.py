@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from tpmvs._atomic import atomic_write_text
+from tpmvs._safe_json import read_json
 from tpmvs.capture.calibration import (
     CameraCalibration,
     StereoCalibration,
@@ -166,8 +167,10 @@ def save_calibration(path: str | Path, rig: RigCalibration) -> None:
 def load_calibration(path: str | Path) -> RigCalibration:
     """Read ``calibration.json``, naming the file on any fault."""
     path = Path(path)
+    if not path.exists():
+        raise SceneError(path, "missing: run `tpmvs calibrate CAPTURE` first")
+    d = read_json(path)
     try:
-        d = json.loads(path.read_text())
         if d.get("format") != CALIBRATION_FORMAT:
             raise ValueError(f"format must be {CALIBRATION_FORMAT!r}, got {d.get('format')!r}")
         thermal = _cam_from(d["thermal"])

@@ -245,7 +245,7 @@ def cached_synthetic_capture(cache_dir: str | Path, **kwargs: Any) -> tuple[Path
         except OSError:
             pass
         shutil.rmtree(tmp, ignore_errors=True)
-    with np.load(done) as z:
+    with np.load(done, allow_pickle=False) as z:
         truth = {k: z[k] for k in z.files}
     return root / "capture", truth
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 
@@ -53,15 +52,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def build_config(args: argparse.Namespace):
     """The preset, then ``--config`` overrides, then the individual flags."""
-    from tpmvs.errors import SceneError
+    from tpmvs._safe_json import read_json
     from tpmvs.recon.config import TrainConfig, merge_dicts, preset, with_overrides
 
     cfg = preset(args.preset)
     if args.config is not None:
-        try:
-            overrides = json.loads(Path(args.config).read_text())
-        except (OSError, ValueError) as e:
-            raise SceneError(args.config, f"not a readable JSON file ({e})") from e
+        overrides = read_json(args.config)
         cfg = TrainConfig.from_dict(merge_dicts(cfg.to_dict(), overrides))
     if args.overrides:
         cfg = with_overrides(cfg, args.overrides)

@@ -43,14 +43,15 @@ KIND = "polarizer_angles"  # the default kind of scene.json
 
 def _summary(scene: Path) -> str:
     """``", thermal: 24 views 320x256 polarizer_angles"`` from scene.json, if any."""
-    import json
+    from tpmvs._safe_json import read_json
+    from tpmvs.errors import SceneError
 
     try:
-        mods = json.loads((scene / "scene.json").read_text())["modalities"]
+        mods = read_json(scene / "scene.json")["modalities"]
         parts = [
             f"{n}: {m['views']} views {m['width']}x{m['height']} {m.get('kind', KIND)}"
             for n, m in mods.items()
         ]
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+    except (SceneError, KeyError, TypeError, AttributeError):
         return ""
     return ", " + "; ".join(parts)

@@ -12,15 +12,21 @@ import cv2
 import numpy as np
 import tifffile
 
+from tpmvs._limits import check_image_header
 from tpmvs.data import layout as L
 from tpmvs.data.problems import Reporter
-from tpmvs.errors import InputError
+from tpmvs.errors import InputError, SceneError
 from tpmvs.geometry import Camera
 
 
-def _load_pixels(p: Path, rep: Reporter) -> np.ndarray | None:
+def _load_pixels(p: Path, rep: Reporter, hw: tuple[int, int] | None = None) -> np.ndarray | None:
     if not p.is_file():
         rep.error(p, "is missing")
+        return None
+    try:  # a 50000x50000 file is refused from its header, before decoding
+        check_image_header(p, hw)
+    except SceneError as e:
+        rep.error(e.path, e.fault)
         return None
     try:
         if p.suffix.lower() in (".tif", ".tiff"):
@@ -54,7 +60,7 @@ def _check_finite(p: Path, a: np.ndarray, rep: Reporter) -> bool:
 
 def read_image(p: Path, enc: L.Encoding, w: int, h: int, rep: Reporter) -> np.ndarray | None:
     """One polarizer image -> ``(H, W)`` float32 in image units."""
-    a = _load_pixels(p, rep)
+    a = _load_pixels(p, rep, (h, w))
     if a is None:
         return None
     if a.ndim != 2:
@@ -73,7 +79,7 @@ def read_image(p: Path, enc: L.Encoding, w: int, h: int, rep: Reporter) -> np.nd
 
 def read_mask(p: Path, w: int, h: int, rep: Reporter) -> np.ndarray | None:
     """``masks/<iii>.png`` (uint8, 0 outside, 255 inside) -> ``(H, W)`` bool."""
-    a = _load_pixels(p, rep)
+    a = _load_pixels(p, rep, (h, w))
     if a is None:
         return None
     if a.ndim != 2 or a.dtype != np.uint8:
@@ -94,7 +100,7 @@ def read_mask(p: Path, w: int, h: int, rep: Reporter) -> np.ndarray | None:
 
 def read_stokes(p: Path, w: int, h: int, rep: Reporter) -> np.ndarray | None:
     """``stokes/<iii>.npy`` or ``.tiff`` -> ``(H, W, 3)`` float32."""
-    a = _load_pixels(p, rep)
+    a = _load_pixels(p, rep, (h, w))
     if a is None:
         return None
     if a.ndim == 3 and a.shape[0] == 3 and a.shape[-1] != 3:  # planar TIFF
@@ -120,7 +126,7 @@ def read_aolp_png(
         ``(H, W)`` float32 AoLP in [0, π) and the ``(H, W)`` bool alpha mask (None
         where the PNG has no alpha channel).
     """
-    a = _load_pixels(p, rep)
+    a = _load_pixels(p, rep, (h, w))
     if a is None:
         return None, None
     if a.dtype != np.uint16 or a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] not in (3, 4)):
@@ -138,7 +144,7 @@ def read_aolp_png(
 
 def read_normals(p: Path, w: int, h: int, rep: Reporter) -> np.ndarray | None:
     """``gt/<modality>_normals/<iii>.npy`` -> ``(H, W, 3)`` float32 unit normals."""
-    a = _load_pixels(p, rep)
+    a = _load_pixels(p, rep, (h, w))
     if a is None:
         return None
     if a.ndim != 3 or a.shape[-1] != 3 or not _check_size(p, a, w, h, rep):

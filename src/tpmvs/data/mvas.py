@@ -18,12 +18,12 @@ The result is a visible-only :class:`~tpmvs.data.types.Scene` of kind
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 
 import numpy as np
 
+from tpmvs._safe_json import read_json
 from tpmvs.data import files as F
 from tpmvs.data.colmap import read_colmap
 from tpmvs.data.hull import visual_hull_scale_mat
@@ -49,8 +49,8 @@ def _diligent(root: Path) -> tuple[list[Path], list[tuple[np.ndarray, np.ndarray
     from scipy.io import loadmat
 
     try:
-        K = np.asarray(json.loads((root / "params.json").read_text())["K"], np.float64)[:3, :3]
-    except (OSError, KeyError, ValueError, TypeError) as e:
+        K = np.asarray(read_json(root / "params.json")["K"], np.float64)[:3, :3]
+    except (KeyError, ValueError, TypeError) as e:
         raise SceneError(root / "params.json", f"has no readable 'K' ({e})") from None
     mat = loadmat(root / "Calib_Results.mat")
     maps = sorted((root / MAPS).glob("view_*.png"), key=lambda p: _number(p.name))

@@ -282,9 +282,9 @@ def run_benchmark(
             metrics_path = run_dir / "metrics.json"
             t0 = time.perf_counter()
             if resume and metrics_path.is_file():
-                import json
+                from tpmvs._safe_json import read_json
 
-                m = json.loads(metrics_path.read_text())
+                m = read_json(metrics_path)
                 train_s = float(m.get("train_s", float("nan")))
             else:
                 reconstruct(scene, run_dir, copy.deepcopy(cfg))

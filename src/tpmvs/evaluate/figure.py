@@ -9,13 +9,13 @@ of each object is printed in magenta.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from tpmvs._safe_json import read_json
 from tpmvs.evaluate.align import Alignment
 from tpmvs.evaluate.distances import load_mesh
 from tpmvs.evaluate.normals import angular_error_deg, render_normal_map
@@ -149,7 +149,7 @@ def comparison_figure(
             r = by.get((name, m))
             if r is None:
                 continue
-            metrics = json.loads((out / "runs" / name / m / "metrics.json").read_text())
+            metrics = read_json(out / "runs" / name / m / "metrics.json")
             shape, nrm, err = _method_panels(out / "runs" / name / m, metrics, sc, view)
             c = 3 + 3 * j
             axes[i, c].imshow(shape[crop])

@@ -32,7 +32,7 @@ def pick_views(n_views: int, k: int = 3) -> list[int]:
 
 def _load_pred_normals(run_dir: Path, i: int) -> np.ndarray | None:
     p = run_dir / "normals" / f"{i:03d}.npy"
-    return np.load(p) if p.exists() else None
+    return np.load(p, allow_pickle=False) if p.exists() else None
 
 
 def _metric_rows(metrics: dict[str, Any]) -> list[tuple[str, str]]:
