@@ -40,6 +40,8 @@ def read_mesh(path: str | os.PathLike, process: bool = True) -> trimesh.Trimesh:
         raise SceneError(path, "mesh file not found")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise SceneError(path, f"not a mesh file (expected one of {', '.join(MESH_SUFFIXES)})")
+    if path.suffix.lower() == ".stl":
+        _check_stl(path)
     try:
         mesh = trimesh.load(path, force="mesh", process=process)
     except ModuleNotFoundError as e:  # trimesh's fallbacks for odd files need extras
@@ -51,3 +53,23 @@ def read_mesh(path: str | os.PathLike, process: bool = True) -> trimesh.Trimesh:
     if not np.all(np.isfinite(mesh.vertices)):
         raise SceneError(path, "has non-finite vertex coordinates")
     return mesh
+
+
+def _check_stl(path: Path) -> None:
+    """A binary STL states its triangle count: the file must be 84 + 50·n bytes.
+
+    trimesh's answer to a broken STL has changed between releases (an exception, or
+    an empty mesh); this check gives the same message whatever the version.
+    """
+    with open(path, "rb") as f:
+        head = f.read(84)
+    if head[:5].lower() == b"solid":  # ASCII STL: trimesh's parser checks it
+        return
+    size = path.stat().st_size
+    n = int.from_bytes(head[80:84], "little") if len(head) == 84 else -1
+    if n < 0 or size != 84 + 50 * n:
+        raise SceneError(
+            path,
+            f"cannot be read as a mesh (not a valid .stl file: {size} bytes, "
+            f"a binary STL of {max(n, 0)} triangles has {84 + 50 * max(n, 0)})",
+        )
