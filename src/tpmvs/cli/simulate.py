@@ -59,6 +59,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="camera elevation, degrees (default: %(default)s)",
     )
     g.add_argument(
+        "--elevations",
+        type=float,
+        nargs="+",
+        default=None,
+        metavar="DEG",
+        help="several camera rings, e.g. --elevations 20 -10: the --views are split over "
+        "them, each ring staggered in azimuth (replaces --elevation)",
+    )
+    g.add_argument(
         "--distance",
         type=float,
         default=None,
@@ -184,6 +193,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     return SimConfig(
         n_views=args.views,
         elevation_deg=args.elevation,
+        elevations_deg=None if args.elevations is None else tuple(args.elevations),
         distance_m=args.distance,
         sensor=sensor,
         t_object_K=args.t_object,

@@ -41,6 +41,7 @@ def evaluate_run(
     n_points: int = 50_000,
     threshold_rel: float = 0.01,
     error_maps: bool = True,
+    regions: bool = True,
     max_error_deg: float = 45.0,
     seed: int = 0,
     progress: bool = True,
@@ -55,6 +56,9 @@ def evaluate_run(
         n_points: surface samples per mesh for the Chamfer distance.
         threshold_rel: F-score threshold as a fraction of the GT bbox diagonal.
         error_maps: write ``OUT/eval/normal_error_<iii>.png`` per view.
+        regions: per-region diagnostics (``tpmvs.evaluate.regions``): ``regions`` and
+            ``chamfer_observed_rel`` in the metrics, ``OUT/eval/error.ply`` (GT mesh
+            with per-vertex signed error) and ``OUT/eval/error_render.png``.
         max_error_deg: top of the error maps' colour scale.
         seed: sampling seed.
         progress: show progress bars.
@@ -118,5 +122,11 @@ def evaluate_run(
                 max_error_deg,
                 title,
             )
+    if regions:
+        from tpmvs.evaluate.regions import evaluate_regions
+
+        metrics.update(
+            evaluate_regions(pred_al, gt, cams, out_dir / "eval", n_points, threshold_rel, seed)
+        )
     write_json(out_dir / METRICS_FILE, metrics)
     return metrics

@@ -85,6 +85,10 @@ class SimConfig:
     """Number of turntable views, evenly spaced in azimuth."""
     elevation_deg: float = 20.0
     """Camera elevation above the table plane, degrees."""
+    elevations_deg: tuple[float, ...] | None = None
+    """Several camera rings, one elevation (degrees) each, ``n_views`` split over them
+    (the first rings take the remainder; each ring's azimuths are staggered by half a
+    step of the previous one). None: one ring at ``elevation_deg``."""
     distance_m: float | None = None
     """Camera-to-object-centre distance; None: the object fills ~``fill`` of the frame."""
     fill: float = 0.7
@@ -133,6 +137,14 @@ class SimConfig:
         checks = {
             "n_views": (self.n_views >= 1, "must be at least 1 view"),
             "elevation_deg": (-90 < self.elevation_deg < 90, "must be in (-90, 90) degrees"),
+            "elevations_deg": (
+                self.elevations_deg is None
+                or (
+                    0 < len(self.elevations_deg) <= self.n_views
+                    and all(-90 < e < 90 for e in self.elevations_deg)
+                ),
+                "must be 1 to n_views elevations, each in (-90, 90) degrees",
+            ),
             "t_object_K": (self.t_object_K > 0, "must be a temperature > 0 K (kelvin)"),
             "t_env_K": (self.t_env_K > 0, "must be a temperature > 0 K (kelvin)"),
             "netd_K": (self.netd_K >= 0, "must be >= 0 K (0: no noise)"),

@@ -21,7 +21,10 @@ import trimesh
 from tpmvs.data.meshes import read_mesh
 from tpmvs.errors import InputError
 
-BUILTINS = ("sphere", "vase", "bottle", "tumbler")
+STRESS_SHAPES = ("spindle", "finned", "cup", "grooved", "relief")
+"""Procedural stress shapes (:mod:`tpmvs.simulate.stress`): thin parts, creases, relief."""
+
+BUILTINS = ("sphere", "vase", "bottle", "tumbler", *STRESS_SHAPES)
 
 
 def part_ids(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -141,11 +144,16 @@ def builtin_mesh(name: str) -> trimesh.Trimesh:
 
     Args:
         name: ``"sphere"``, ``"vase"`` (relief flutes, grooves, concave waist and top),
-            ``"bottle"`` (thin neck) or ``"tumbler"`` (body part 0 and lid part 1).
+            ``"bottle"`` (thin neck), ``"tumbler"`` (body part 0 and lid part 1), or a
+            stress shape of :mod:`tpmvs.simulate.stress` (``STRESS_SHAPES``).
 
     Raises:
         InputError: for an unknown name.
     """
+    if name in STRESS_SHAPES:
+        from tpmvs.simulate.stress import MAKERS
+
+        return MAKERS[name]()
     if name not in _MAKERS:
         raise InputError("name", f"unknown built-in object {name!r}; choose from {BUILTINS}")
     return _MAKERS[name]()

@@ -53,9 +53,14 @@ def thermal_cameras(mesh: trimesh.Trimesh, config: SimConfig) -> list[Camera]:
             f"{d:g} m puts the camera inside the object's bounding sphere "
             f"(radius {radius:.4g} m); use a larger distance",
         )
-    return turntable_cameras(
-        config.n_views, d, config.elevation_deg, s.K, s.width, s.height, target=target
-    )
+    rings = config.elevations_deg or (config.elevation_deg,)
+    cams: list[Camera] = []
+    start = 0.0
+    for k, elevation in enumerate(rings):  # n_views split over the rings
+        n = config.n_views // len(rings) + (k < config.n_views % len(rings))
+        cams += turntable_cameras(n, d, elevation, s.K, s.width, s.height, target, start_deg=start)
+        start += 180.0 / n  # the next ring looks between this one's views
+    return cams
 
 
 def counts_encoding(config: SimConfig) -> dict:

@@ -1,0 +1,344 @@
+"""The shape suite: one preset on every object users stand for, one table and one figure.
+
+Objects: the meshes of ``../shared/data/meshes`` (skipped, with the reason, where that
+folder is absent), the built-ins (vase, bottle, tumbler; the sphere as a sanity row)
+and the procedural stress shapes of :mod:`tpmvs.simulate.stress` (thin rods and fins
+of 1-3 px, creases and grooves, a deep cup, relief at three scales, a base on the
+turntable). For each object it simulates the scene (cached under ``--cache``: the
+same object and capture options reuse the folder), reconstructs it with the preset
+(``tpmvs.recon.reconstruct``, the code behind ``tpmvs reconstruct``), evaluates it
+(``tpmvs.evaluate.evaluate_run``: whole-surface and observed-surface Chamfer, normal
+error, per-region diagnostics) and writes ``OUT/suite.md``, ``OUT/suite.csv`` and
+``OUT/suite.png``.
+
+Example (the numbers of ``benchmarks/results/suite.md``)::
+
+    cpuslot python benchmarks/bench_suite.py --preset fast --out /tmp/suite/fast
+    cpuslot python benchmarks/bench_suite.py --preset fast --objects spot vase \\
+        --set field.grid_options.max_res=192 --out /tmp/suite/fast_192
+    python benchmarks/bench_suite.py --out /tmp/suite/fast --table-only \\
+        --compare /tmp/suite/other     # ratios against another run of the suite
+
+Each object's row is kept in ``OUT/<object>/row.json``; an object with a row is not
+run again (``--redo`` to force), so two invocations with different ``--objects`` can
+share one ``OUT`` and the table gathers every row found there.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+MESHES = REPO.parent / "shared" / "data" / "meshes"
+MESH_OBJECTS = ("bunny", "penguin", "spot", "fuze_bottle")
+BUILTIN_OBJECTS = ("vase", "bottle", "tumbler", "sphere")
+TARGET_CHAMFER_PCT, TARGET_NORMAL_DEG = 0.15, 5.0  # issue 12, fast, every object
+TARGET_MEDIAN = (0.10, 3.5)
+
+
+def stress_objects() -> tuple[str, ...]:
+    from tpmvs.simulate.objects import STRESS_SHAPES
+
+    return STRESS_SHAPES
+
+
+def all_objects() -> tuple[str, ...]:
+    return MESH_OBJECTS + BUILTIN_OBJECTS + stress_objects()
+
+
+def group(name: str) -> str:
+    if name in MESH_OBJECTS:
+        return "mesh"
+    return "built-in" if name in BUILTIN_OBJECTS else "stress"
+
+
+def source(name: str, meshes: Path) -> tuple[str | None, str]:
+    """What ``load_object`` takes for ``name``, or None and the reason it is skipped."""
+    if name in MESH_OBJECTS:
+        path = meshes / f"{name}.obj"
+        return (str(path), "") if path.is_file() else (None, f"{path} is absent")
+    return name, ""
+
+
+def capture_tag(views: int, elevations: list[float]) -> str:
+    return f"v{views}_e" + "_".join(f"{e:g}" for e in elevations)
+
+
+def scene_for(name: str, src: str, cache: Path, views: int, elevations: list[float]) -> Path:
+    """The cached scene folder of ``name`` (simulated on first use)."""
+    from tpmvs.simulate import SimConfig, load_object, simulate_scene
+
+    folder = cache / f"{name}__{capture_tag(views, elevations)}"
+    if (folder / "scene.json").is_file():
+        return folder
+    config = SimConfig(
+        n_views=views,
+        elevation_deg=elevations[0],
+        elevations_deg=tuple(elevations) if len(elevations) > 1 else None,
+    )
+    simulate_scene(load_object(src), folder, config, progress=False, object_name=name)
+    return folder
+
+
+def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
+    """Reconstruct and evaluate one object; returns its row (also ``out/row.json``)."""
+    import torch
+
+    from tpmvs._atomic import atomic_write_json
+    from tpmvs.data.io import load_scene
+    from tpmvs.evaluate import evaluate_run
+    from tpmvs.recon.config import preset, with_overrides
+    from tpmvs.recon.trainer import reconstruct
+
+    torch.set_num_threads(args.threads)
+    cfg = with_overrides(preset(args.preset), args.set)
+    cfg.progress = False
+    cfg.normal_maps = False
+    scene = load_scene(scene_dir, modalities=("thermal",))
+    t, c = time.perf_counter(), time.process_time()
+    res = reconstruct(scene, out, cfg)
+    wall, cpu = time.perf_counter() - t, (time.process_time() - c) / args.threads
+    m = evaluate_run(out, scene, error_maps=False, progress=False)
+    reg = m.get("regions", {})
+    row = {
+        "object": name,
+        "group": group(name),
+        "chamfer_pct": 100 * m["chamfer_rel"],
+        "chamfer_obs_pct": 100 * reg["chamfer_observed_rel"] if reg else float("nan"),
+        "normal_deg": m["normal_mae_deg"],
+        "normal_median_deg": m["normal_median_deg"],
+        "coverage": m["coverage"],
+        "fscore": m["fscore"],
+        "unobserved_share": reg.get("unobserved_share", float("nan")),
+        "thin_recall": reg.get("thin_recall", float("nan")),
+        "steps": res.steps,
+        "train_cpu_min": res.train_s / 60 if args.threads == 1 else float("nan"),
+        "cpu_min": cpu / 60,
+        "wall_min": wall / 60,
+        "preset": args.preset,
+        "overrides": args.set,
+        "scene": str(scene_dir),
+        "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        "machine": platform.processor() or platform.machine(),
+        "threads": args.threads,
+    }
+    atomic_write_json(out / "row.json", row)
+    return row
+
+
+COLUMNS = (
+    ("object", "object", "{}"),
+    ("group", "group", "{}"),
+    ("chamfer_pct", "Chamfer % (all)", "{:.3f}"),
+    ("chamfer_obs_pct", "Chamfer % (observed)", "{:.3f}"),
+    ("normal_deg", "normal MAE °", "{:.2f}"),
+    ("normal_median_deg", "median °", "{:.2f}"),
+    ("coverage", "coverage", "{:.3f}"),
+    ("fscore", "F@1%", "{:.3f}"),
+    ("unobserved_share", "unseen GT share", "{:.3f}"),
+    ("thin_recall", "recall, r<2px", "{:.3f}"),
+    ("cpu_min", "CPU min", "{:.2f}"),
+    ("wall_min", "wall min", "{:.2f}"),
+)
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def _fmt(fmt: str, v) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "—"
+    return fmt.format(v)
+
+
+def meets(row: dict) -> bool:
+    ch = _num(row["chamfer_obs_pct"])
+    if not np.isfinite(ch):  # no observed-surface figure: judge the whole surface
+        ch = _num(row["chamfer_pct"])
+    return ch <= TARGET_CHAMFER_PCT and _num(row["normal_deg"]) <= TARGET_NORMAL_DEG
+
+
+def write_table(out: Path, rows: list[dict], skipped: dict, compare: dict | None) -> str:
+    from tpmvs._atomic import atomic_write_text
+
+    head = [c[1] for c in COLUMNS] + ["meets 0.15 % / 5°"]
+    if compare:
+        head += ["Chamfer obs ratio", "normal ratio"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cells = [_fmt(f, r.get(k, float("nan"))) for k, _, f in COLUMNS]
+        cells.append("yes" if meets(r) else "**no**")
+        if compare:
+            o = compare.get(r["object"])
+            if o:
+                cells += [f"{_num(r['chamfer_obs_pct']) / _num(o['chamfer_obs_pct']):.2f}",
+                          f"{_num(r['normal_deg']) / _num(o['normal_deg']):.2f}"]  # fmt: skip
+            else:
+                cells += ["—", "—"]
+        lines.append("| " + " | ".join(cells) + " |")
+    if rows:
+        ch = np.median([_num(r["chamfer_obs_pct"]) for r in rows])
+        ne = np.median([_num(r["normal_deg"]) for r in rows])
+        lines.append(
+            f"\nMedian object: {ch:.3f} % (observed) / {ne:.2f}°; "
+            f"{sum(meets(r) for r in rows)} of {len(rows)} meet 0.15 % / 5°."
+        )
+    for name, why in skipped.items():
+        lines.append(f"\nSkipped {name}: {why}.")
+    text = "\n".join(lines) + "\n"
+    atomic_write_text(out / "suite.md", text)
+    buf = io.StringIO()
+    keys = [k for k, _, _ in COLUMNS] + ["normal_median_deg", "steps", "train_cpu_min",
+                                         "preset", "overrides", "date"]  # fmt: skip
+    w = csv.DictWriter(buf, fieldnames=list(dict.fromkeys(keys)), extrasaction="ignore")
+    w.writeheader()
+    for r in rows:
+        w.writerow({**r, "overrides": " ".join(r.get("overrides", []))})
+    atomic_write_text(out / "suite.csv", buf.getvalue())
+    return text
+
+
+def write_figure(out: Path, rows: list[dict]) -> None:
+    """Per-object bars (observed Chamfer, normal error, with the targets) over the
+    signed-error renders of ``tpmvs evaluate`` (``eval/error_render.png``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not rows:
+        return
+    renders = [(r["object"], out / r["object"] / "eval" / "error_render.png") for r in rows]
+    renders = [(n, p) for n, p in renders if p.is_file()]
+    ncol = 4
+    nrow = (len(renders) + ncol - 1) // ncol
+    fig = plt.figure(figsize=(16, 4.5 + 2.6 * nrow))
+    gs = fig.add_gridspec(1 + nrow, ncol, height_ratios=[1.6] + [1.0] * nrow)
+    names = [r["object"] for r in rows]
+    x = np.arange(len(rows))
+    for j, (key, target, label) in enumerate(
+        (
+            ("chamfer_obs_pct", TARGET_CHAMFER_PCT, "Chamfer, observed surface (% of diagonal)"),
+            ("normal_deg", TARGET_NORMAL_DEG, "mean normal error (°)"),
+        )
+    ):
+        ax = fig.add_subplot(gs[0, 2 * j : 2 * j + 2])
+        vals = [_num(r[key]) for r in rows]
+        colors = ["tab:green" if v <= target else "tab:red" for v in vals]
+        ax.bar(x, vals, color=colors)
+        if key == "chamfer_obs_pct":
+            ax.plot(x, [_num(r["chamfer_pct"]) for r in rows], "k_", ms=14, label="whole surface")
+            ax.legend(loc="upper left", fontsize=8)
+        ax.axhline(target, color="k", ls="--", lw=1)
+        ax.set_xticks(x, names, rotation=45, ha="right", fontsize=8)
+        ax.set_title(label, fontsize=10)
+    for i, (name, path) in enumerate(renders):
+        ax = fig.add_subplot(gs[1 + i // ncol, i % ncol])
+        ax.imshow(plt.imread(path))
+        ax.set_title(name, fontsize=9)
+        ax.axis("off")
+    fig.tight_layout()
+    fig.savefig(out / "suite.png", dpi=90)
+    plt.close(fig)
+
+
+def gather(out: Path, objects: list[str]) -> list[dict]:
+    rows = []
+    for name in objects:
+        p = out / name / "row.json"
+        if p.is_file():
+            rows.append(json.loads(p.read_text()))
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="fast", help="reconstruction preset (default: fast)")
+    ap.add_argument("--objects", nargs="+", default=None, help="objects to run (default: all)")
+    ap.add_argument("--set", nargs="*", default=[], help="config overrides KEY=VALUE")
+    ap.add_argument("--views", type=int, default=24, help="views per scene (default: 24)")
+    ap.add_argument(
+        "--elevations", type=float, nargs="+", default=[20.0],
+        help="camera ring elevations, degrees; the views are split over them (default: 20)",
+    )  # fmt: skip
+    ap.add_argument("--out", default="/tmp/tpmvs-suite/fast", help="results folder")
+    ap.add_argument("--cache", default="/tmp/tpmvs-suite/scenes", help="simulated scenes")
+    ap.add_argument("--meshes", default=str(MESHES), help="folder of the shared meshes")
+    ap.add_argument("--threads", type=int, default=1, help="torch CPU threads (default: 1)")
+    ap.add_argument("--redo", action="store_true", help="run objects that already have a row")
+    ap.add_argument("--table-only", action="store_true", help="only rebuild table and figure")
+    ap.add_argument(
+        "--eval-only", action="store_true", help="re-evaluate the meshes in OUT, no training"
+    )
+    ap.add_argument("--compare", default=None, help="another suite OUT: add ratio columns")
+    args = ap.parse_args(argv)
+
+    out, cache = Path(args.out), Path(args.cache)
+    out.mkdir(parents=True, exist_ok=True)
+    objects = args.objects or list(all_objects())
+    unknown = sorted(set(objects) - set(all_objects()))
+    if unknown:
+        ap.error(f"unknown objects {unknown}; known: {list(all_objects())}")
+    skipped = {}
+    for name in objects:
+        src, why = source(name, Path(args.meshes))
+        if src is None:
+            skipped[name] = why
+            print(f"skip {name}: {why}", flush=True)
+            continue
+        row_path = out / name / "row.json"
+        if args.table_only or (row_path.is_file() and not args.redo and not args.eval_only):
+            continue
+        scene_dir = scene_for(name, src, cache, args.views, args.elevations)
+        if args.eval_only:
+            if row_path.is_file():
+                reevaluate(name, scene_dir, out / name)
+            continue
+        row = run_object(name, scene_dir, out / name, args)
+        print(f"{name}: {row['chamfer_pct']:.3f} % ({row['chamfer_obs_pct']:.3f} % observed) / "
+              f"{row['normal_deg']:.2f}° in {row['cpu_min']:.2f} CPU min", flush=True)  # fmt: skip
+    order = list(all_objects())
+    rows = sorted(gather(out, objects if not args.table_only else order),
+                  key=lambda r: order.index(r["object"]))  # fmt: skip
+    compare = None
+    if args.compare:
+        compare = {r["object"]: r for r in gather(Path(args.compare), order)}
+    print(write_table(out, rows, skipped, compare))
+    write_figure(out, rows)
+    return 0
+
+
+def reevaluate(name: str, scene_dir: Path, out: Path) -> None:
+    """Evaluate the mesh already in ``out`` again and refresh its row's metrics."""
+    from tpmvs._atomic import atomic_write_json
+    from tpmvs.evaluate import evaluate_run
+
+    row = json.loads((out / "row.json").read_text())
+    m = evaluate_run(out, scene_dir, error_maps=False, progress=False)
+    reg = m.get("regions", {})
+    row.update(
+        chamfer_pct=100 * m["chamfer_rel"],
+        chamfer_obs_pct=100 * reg.get("chamfer_observed_rel", float("nan")),
+        normal_deg=m["normal_mae_deg"],
+        normal_median_deg=m["normal_median_deg"],
+        coverage=m["coverage"],
+        fscore=m["fscore"],
+        unobserved_share=reg.get("unobserved_share", float("nan")),
+        thin_recall=reg.get("thin_recall", float("nan")),
+    )
+    atomic_write_json(out / "row.json", row)
+    print(f"{name}: re-evaluated", flush=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
