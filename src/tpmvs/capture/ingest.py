@@ -116,10 +116,7 @@ def _modality_arrays(capture: Capture, rig: RigCalibration, name: str) -> tuple[
         range(capture.n_views), desc=f"ingest {name}", unit="view", leave=False, disable=None
     ):
         if name == "thermal":
-            raw, angles = (
-                P.thermal_images(capture, i, rad, (cal.width, cal.height)),
-                np.deg2rad(spec.angles_deg),
-            )
+            raw, angles = P.thermal_frames(capture, i, rad, (cal.width, cal.height))
         else:
             raw, angles = P.visible_images(capture, i, (cal.width, cal.height))
         stokes, ideal = P.correct_extinction(raw, angles, spec)

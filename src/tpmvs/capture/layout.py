@@ -35,7 +35,10 @@ class CameraSpec:
             ``"intensity"`` (plain grey images: markers only, no modality written).
         angles_deg: polarizer angles of ``"angles"`` cameras, whole degrees.
         extinction_ratio: polarizer extinction ratio (Tmax/Tmin), None for ideal.
-        layout: mosaic layout name for ``"mosaic"`` cameras (``"IMX250MZR"``).
+        layout: mosaic layout of ``"mosaic"`` cameras: ``"IMX250MZR"`` or 2×2 angles
+            in degrees, ``layout[row][col]``.
+        demosaic: ``"superpixel"`` (the camera lives at half the raw resolution) or
+            ``"bilinear"`` (full resolution), for ``"mosaic"`` cameras.
         image_units: what the written images hold (e.g. ``"counts"``).
         calibration_board: the board its intrinsics are calibrated from.
     """
@@ -45,6 +48,7 @@ class CameraSpec:
     angles_deg: list[int] = field(default_factory=list)
     extinction_ratio: float | None = None
     layout: str = "IMX250MZR"
+    demosaic: str = "superpixel"
     image_units: str = "counts"
     calibration_board: BoardSpec | None = None
 
@@ -101,18 +105,30 @@ def _camera(d: Any, name: str) -> CameraSpec:
     er = d.get("extinction_ratio")
     if er is not None and not float(er) > 1:
         raise InputError(f"{name}.extinction_ratio", f"must be > 1 (Tmax/Tmin), got {er!r}")
+    layout, demosaic = d.get("layout", "IMX250MZR"), d.get("demosaic", "superpixel")
+    if kind == "mosaic":
+        _check_mosaic(name, layout, demosaic)
     board = d.get("calibration_board")
     return CameraSpec(
         name=name,
         kind=kind,
         angles_deg=angles if kind == "angles" else [],
         extinction_ratio=None if er is None else float(er),
-        layout=d.get("layout", "IMX250MZR"),
+        layout=layout,
+        demosaic=demosaic,
         image_units=d.get("image_units", "counts"),
         calibration_board=None
         if board is None
         else BoardSpec.from_dict(board, f"{name}.calibration_board"),
     )
+
+
+def _check_mosaic(name: str, layout: Any, demosaic: Any) -> None:
+    from tpmvs.polarimetry.mosaic import DEMOSAIC_METHODS, parse_layout
+
+    parse_layout(layout, f"{name}.layout")  # InputError naming the field
+    if demosaic not in DEMOSAIC_METHODS:
+        raise InputError(f"{name}.demosaic", f"must be one of {DEMOSAIC_METHODS}, got {demosaic!r}")
 
 
 def load_capture(root: str | Path) -> Capture:

@@ -20,16 +20,20 @@ from tpmvs.capture.layout import CameraSpec, Capture, angle_frames, list_images,
 from tpmvs.errors import SceneError
 
 
-def demosaic_frame(raw: np.ndarray, layout: str | list) -> tuple[np.ndarray, np.ndarray]:
-    """Superpixel demosaic of a division-of-focal-plane frame.
+def demosaic_frame(
+    raw: np.ndarray, layout: str | list, method: str = "superpixel"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Demosaic a division-of-focal-plane frame (``layout``: a name or 2×2 degrees).
 
     Returns:
-        ``(H/2, W/2, 4)`` images and their ``(4,)`` polarizer angles (radians).
+        ``(H/2, W/2, 4)`` (superpixel) or ``(H, W, 4)`` (bilinear) images and their
+        ``(4,)`` polarizer angles (radians, ascending).
     """
-    from tpmvs.polarimetry import IMX250MZR_LAYOUT, demosaic
+    from tpmvs.polarimetry import demosaic
+    from tpmvs.polarimetry.mosaic import parse_layout
 
-    lay = IMX250MZR_LAYOUT if layout in ("IMX250MZR", None) else layout
-    d = demosaic(raw, lay, method="superpixel")
+    lay = parse_layout("IMX250MZR" if layout is None else layout)
+    d = demosaic(raw, lay, method=method)
     return d.images, d.angles_rad
 
 
@@ -92,6 +96,38 @@ def thermal_images(capture: Capture, i: int, rad: Radiometry, size: tuple[int, i
     return np.stack(out, axis=-1)
 
 
+def thermal_frames(
+    capture: Capture, i: int, rad: Radiometry, size: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
+    """Clean thermal images of view ``i``, ``(H, W, A)``, and their angles (radians).
+
+    ``"angles"`` cameras: :func:`thermal_images`. ``"mosaic"`` cameras: every image of
+    ``views/<iii>/thermal/`` but ``shutter_*`` is a raw frame of the view; their mean,
+    minus the offset and over the flat-field gain (both per raw pixel, before the
+    four angles are separated), is demosaiced; ``size`` is the demosaiced camera's.
+    """
+    spec = capture.thermal
+    if spec.kind != "mosaic":
+        return thermal_images(capture, i, rad, size), np.deg2rad(spec.angles_deg)
+    folder = capture.view_dir(i) / "thermal"
+    shutter = list_images(folder, "shutter_*")
+    files = [p for p in list_images(folder) if p not in shutter]
+    raw = read_stack(files, str(folder))
+    offset = read_stack(shutter, str(folder)) if shutter else rad.offset
+    for what, corr in (("offset", offset), ("flat-field gain", rad.gain)):
+        if corr is not None and corr.shape != raw.shape:
+            raise SceneError(
+                files[0], f"raw size {raw.shape[::-1]} differs from the {what}'s {corr.shape[::-1]}"
+            )
+    if offset is not None:
+        raw = raw - offset
+    if rad.gain is not None:
+        raw = raw / rad.gain
+    images, angles = demosaic_frame(raw, spec.layout, spec.demosaic)
+    _check_size(images[..., 0], size, files[0])
+    return images, np.asarray(angles, np.float64)
+
+
 def visible_images(
     capture: Capture, i: int, size: tuple[int, int]
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -108,7 +144,7 @@ def visible_images(
         files = list_images(folder)
         if not files:
             raise SceneError(folder, "no raw visible frames")
-        images, angles = demosaic_frame(read_stack(files, str(folder)), spec.layout)
+        images, angles = demosaic_frame(read_stack(files, str(folder)), spec.layout, spec.demosaic)
         where = files[0]
     else:
         groups = angle_frames(folder, spec.angles_deg)
@@ -184,12 +220,8 @@ def view_mask(
         raw = cv2.imread(str(user), cv2.IMREAD_GRAYSCALE)
         if raw is None:
             raise SceneError(user, "not a readable PNG mask")
-        if (
-            camera == "visible"
-            and capture.visible
-            and capture.visible.kind == "mosaic"
-            and raw.shape != s0.shape
-        ):
+        spec = getattr(capture, camera)
+        if spec is not None and spec.kind == "mosaic" and raw.shape != s0.shape:
             raw = raw[::2, ::2]  # a mask drawn on the raw frame
         if raw.shape != s0.shape:
             raise SceneError(

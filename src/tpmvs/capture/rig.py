@@ -43,13 +43,13 @@ def grey_for_detection(spec: CameraSpec, image: np.ndarray) -> np.ndarray:
 
     Mosaic (division-of-focal-plane) frames are demosaiced and their four
     channels averaged, so every image of that camera, calibration included, lives
-    at the demosaiced resolution ``(H/2, W/2)``.
+    at the demosaiced resolution (``(H/2, W/2)`` for superpixel demosaicing).
     """
     if spec.kind != "mosaic":
         return image
     from tpmvs.capture.preprocess import demosaic_frame
 
-    images, _ = demosaic_frame(image, spec.layout)
+    images, _ = demosaic_frame(image, spec.layout, spec.demosaic)
     return images.mean(axis=-1)
 
 

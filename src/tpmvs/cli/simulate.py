@@ -131,6 +131,30 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="polarizer extinction ratio (default: ideal polarizer)",
     )
     g.add_argument("--counts", action="store_true", help="write 14-bit counts instead of float32")
+    g = p.add_argument_group("single-shot mosaic camera")
+    g.add_argument(
+        "--thermal-mosaic",
+        action="store_true",
+        help="a division-of-focal-plane camera (2x2 micro-polarizers, one frame per view) "
+        "instead of the rotating polarizer: every sub-pixel sees its own point; "
+        "--resolution is then the raw sensor (default 640 512, whose super-pixels give 320x256)",
+    )
+    g.add_argument(
+        "--mosaic-layout",
+        type=float,
+        nargs=4,
+        metavar=("A00", "A01", "A10", "A11"),
+        default=None,
+        help="polarizer angles (degrees) of each 2x2 super-pixel, row-major "
+        "(default: 90 45 135 0, the Sony IMX250MZR order)",
+    )
+    g.add_argument(
+        "--demosaic",
+        choices=("superpixel", "bilinear"),
+        default=None,
+        help="superpixel: one pixel per 2x2 block (half resolution); bilinear: every angle "
+        "interpolated to every pixel (default: superpixel)",
+    )
     g.add_argument(
         "--seed",
         type=int,
@@ -180,8 +204,11 @@ def _check_out(out: Path, force: bool) -> None:
 def config_from_args(args: argparse.Namespace) -> SimConfig:
     """The :class:`SimConfig` that the options describe."""
     sensor = Sensor()
-    if args.resolution is not None:
-        w, h = args.resolution
+    resolution = args.resolution
+    if resolution is None and args.thermal_mosaic:  # super-pixels of the default size
+        resolution = (2 * sensor.width, 2 * sensor.height)
+    if resolution is not None:
+        w, h = resolution
         if w < 1 or h < 1:
             raise InputError("--resolution", f"W and H must be >= 1 pixel, got {w} {h}")
         sensor = Sensor(width=w, height=h, pitch_um=sensor.pitch_um * sensor.width / w)
@@ -208,7 +235,26 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         visible=args.visible,
         material=args.material,
         visible_spp=args.spp,
+        **_mosaic_options(args),
     )
+
+
+def _mosaic_options(args: argparse.Namespace) -> dict:
+    """``SimConfig`` fields of ``--thermal-mosaic``, ``--mosaic-layout``, ``--demosaic``."""
+    if not args.thermal_mosaic:
+        for opt, v in (("--mosaic-layout", args.mosaic_layout), ("--demosaic", args.demosaic)):
+            if v is not None:
+                raise InputError(opt, "describes the mosaic camera: add --thermal-mosaic")
+        return {}
+    out: dict = {"thermal_mosaic": True}
+    if args.mosaic_layout is not None:
+        from tpmvs.polarimetry.mosaic import parse_layout
+
+        a = args.mosaic_layout
+        out["mosaic_layout"] = parse_layout(((a[0], a[1]), (a[2], a[3])), "--mosaic-layout")
+    if args.demosaic is not None:
+        out["mosaic_demosaic"] = args.demosaic
+    return out
 
 
 def run(args: argparse.Namespace) -> int:

@@ -15,6 +15,7 @@ from tqdm import tqdm
 
 from tpmvs.data import files as F
 from tpmvs.data import layout as L
+from tpmvs.data.mosaic import check_mosaic_entry
 from tpmvs.data.problems import Reporter
 from tpmvs.data.types import FORMAT, GroundTruth, Modality, Scene
 from tpmvs.errors import InputError, SceneError
@@ -117,6 +118,7 @@ def read_modality(root: Path, name: str, entry: Any, rep: Reporter) -> Modality 
     w, h, n = (_int_field(entry, k, where, jpath, rep) for k in ("width", "height", "views"))
     if not (w and h and n):
         return None
+    check_mosaic_entry(entry, w, h, where, jpath, rep)
     if not d.is_dir():
         rep.error(d, "is missing (scene.json lists this modality)")
         return None

@@ -26,7 +26,10 @@ class Demosaiced(NamedTuple):
 
 
 def _check_layout(layout: Sequence[Sequence[float]]) -> np.ndarray:
-    lay = np.asarray(layout, dtype=np.float64)
+    try:
+        lay = np.asarray(layout, dtype=np.float64)
+    except (TypeError, ValueError):
+        lay = np.zeros(0)
     if lay.shape != (2, 2) or not np.all(np.isfinite(lay)):
         raise InputError("layout", f"must be 2×2 polarizer angles in degrees, got {layout!r}")
     if len(np.unique(np.round(lay % 180.0, 6))) != 4:
@@ -97,4 +100,63 @@ def mosaic(images: Any, layout: Sequence[Sequence[float]] = IMX250MZR_LAYOUT) ->
     raw = np.empty((2 * im.shape[0], 2 * im.shape[1]))
     for k, (_, r, c) in enumerate(cells):
         raw[r::2, c::2] = im[..., k]
+    return raw
+
+
+LAYOUT_NAMES: dict[str, tuple[tuple[int, int], tuple[int, int]]] = {"IMX250MZR": IMX250MZR_LAYOUT}
+DEMOSAIC_METHODS = ("superpixel", "bilinear")
+
+
+def parse_layout(layout: Any, name: str = "layout") -> tuple[tuple[float, float], ...]:
+    """A layout given by name (``"IMX250MZR"``) or as 2×2 angles in degrees → the
+    2×2 tuple of floats.
+
+    Raises:
+        InputError: naming ``name`` for an unknown name, a shape other than 2×2, a
+            non-finite angle or fewer than 4 different angles mod 180°.
+    """
+    if isinstance(layout, str):
+        if layout not in LAYOUT_NAMES:
+            raise InputError(
+                name, f"unknown layout {layout!r}: give {sorted(LAYOUT_NAMES)} or 2x2 angles"
+            )
+        layout = LAYOUT_NAMES[layout]
+    try:
+        lay = _check_layout(layout)
+    except InputError as e:
+        raise InputError(name, e.fault) from None
+    return tuple(tuple(float(a) for a in row) for row in lay)
+
+
+def layout_angles_deg(layout: Sequence[Sequence[float]]) -> list[float]:
+    """The four polarizer angles of a layout, mod 180° and ascending (the channel
+    order of :func:`demosaic`)."""
+    lay = _check_layout(layout)
+    return sorted(float(a % 180.0) for a in lay.ravel())
+
+
+def sample_mosaic(images: Any, layout: Sequence[Sequence[float]] = IMX250MZR_LAYOUT) -> np.ndarray:
+    """The raw frame a mosaic sensor records from full-resolution polarizer images.
+
+    Each pixel keeps only the channel of its own micro-polarizer: pixel (v, u)
+    takes the angle ``layout[v % 2][u % 2]``. Unlike :func:`mosaic` (which spreads
+    one super-pixel over a 2×2 block), the four samples of a super-pixel come from
+    four different pixels of ``images``.
+
+    Args:
+        images: ``(H, W, 4)`` images behind an ideal polarizer at the layout's angles
+            in ascending order mod 180° (:func:`layout_angles_deg`); H and W even.
+        layout: 2×2 polarizer angles in degrees.
+
+    Returns:
+        ``(H, W)`` float64 raw mosaic.
+    """
+    im = np.asarray(images, dtype=np.float64)
+    if im.ndim != 3 or im.shape[-1] != 4 or im.shape[0] % 2 or im.shape[1] % 2:
+        raise InputError("images", f"must be (H, W, 4) with H and W even, got shape {im.shape}")
+    lay = _check_layout(layout)
+    cells = sorted((lay[r, c] % 180.0, r, c) for r in range(2) for c in range(2))
+    raw = np.empty(im.shape[:2])
+    for k, (_, r, c) in enumerate(cells):
+        raw[r::2, c::2] = im[r::2, c::2, k]
     return raw

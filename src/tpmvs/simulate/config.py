@@ -77,6 +77,22 @@ def hot_neighbour(size_m: float, t_K: float = 333.15) -> HotSource:
     return HotSource((1.3 * size_m, 0.0, 0.35 * size_m), 0.35 * size_m, t_K, True, True)
 
 
+def _check_mosaic(config: SimConfig) -> None:
+    """The mosaic camera's layout, demosaicing and (when used) an even raw sensor."""
+    from tpmvs.polarimetry.mosaic import DEMOSAIC_METHODS, parse_layout
+
+    parse_layout(config.mosaic_layout, "mosaic_layout")
+    if config.mosaic_demosaic not in DEMOSAIC_METHODS:
+        raise InputError(
+            "mosaic_demosaic", f"must be one of {DEMOSAIC_METHODS}, got {config.mosaic_demosaic!r}"
+        )
+    s = config.sensor
+    if config.thermal_mosaic and (s.width % 2 or s.height % 2 or min(s.width, s.height) < 2):
+        raise InputError(
+            "sensor", f"a 2x2 mosaic needs an even width and height, got {s.width}x{s.height}"
+        )
+
+
 @dataclass(frozen=True)
 class SimConfig:
     """Everything that defines a simulated multi-view thermal polarization capture."""
@@ -131,6 +147,13 @@ class SimConfig:
     """Visible image (width, height); the focal length scales with the width."""
     stereo_baseline_m: float = 0.05
     """Visible camera offset along the thermal camera's +x axis, metres."""
+    thermal_mosaic: bool = False
+    """Single-shot camera: a 2x2 micro-polarizer mosaic on the focal plane instead of a
+    rotating polarizer (``sensor`` is then the raw array; ``angles_deg`` is not used)."""
+    mosaic_layout: tuple[tuple[float, float], tuple[float, float]] = ((90.0, 45.0), (135.0, 0.0))
+    """Polarizer angle, degrees, of the sub-pixel at (row, column) of each 2x2 super-pixel."""
+    mosaic_demosaic: str = "superpixel"
+    """Raw mosaic -> polarizer images: ``superpixel`` (half resolution) or ``bilinear``."""
 
     def __post_init__(self) -> None:
         # (ok, rule) per field; NaN fails every comparison, so it is refused too
@@ -169,6 +192,7 @@ class SimConfig:
         for name, (ok, rule) in checks.items():
             if not ok:
                 raise InputError(name, f"{rule}, got {getattr(self, name)!r}")
+        _check_mosaic(self)
 
     @property
     def etas(self) -> tuple[float, ...]:

@@ -24,6 +24,7 @@ from tpmvs.geometry import (
     turntable_cameras,
 )
 from tpmvs.simulate.config import HotSource, SimConfig
+from tpmvs.simulate.mosaic import mosaic_meta, output_angles_rad, output_camera, render_mosaic_view
 from tpmvs.simulate.objects import part_ids
 from tpmvs.simulate.raycast import MeshCaster
 from tpmvs.simulate.thermal import noise_sigma, render_thermal_view
@@ -87,6 +88,8 @@ def _thermal_meta(config: SimConfig) -> dict:
         meta["polarizer_extinction_ratio"] = config.extinction_ratio
     if config.counts14:
         meta["encoding"] = counts_encoding(config)
+    if config.thermal_mosaic:
+        meta["mosaic"] = mosaic_meta(config)
     return meta
 
 
@@ -124,6 +127,8 @@ def render_thermal(
         ``stokes`` ``(N, H, W, 3)`` float32 noise-free image-frame Stokes,
         ``masks`` ``(N, H, W)`` bool, ``normals`` ``(N, H, W, 3)`` float32 world normals
         (NaN off the object). View ``i``'s noise comes from the seed ``(seed, i)``.
+        With ``config.thermal_mosaic`` the ``cameras`` are the raw focal-plane arrays
+        and the arrays are the demosaiced ones (:mod:`tpmvs.simulate.mosaic`).
     """
     _check_parts(mesh, config)
     caster = MeshCaster(mesh)
@@ -135,7 +140,8 @@ def render_thermal(
         rng = np.random.default_rng([config.seed, i])
         placed = placed_sources(config.hot_sources, cam, cameras[0], axis)
         view_config = dataclasses.replace(config, hot_sources=placed)
-        views.append(render_thermal_view(caster, cam, view_config, rng))
+        render = render_mosaic_view if config.thermal_mosaic else render_thermal_view
+        views.append(render(caster, cam, view_config, rng))
     return {
         "images": np.stack([v.images for v in views]),
         "stokes": np.stack([v.stokes for v in views]).astype(np.float32),
@@ -220,6 +226,7 @@ def simulate_scene(
     cams = thermal_cameras(mesh, config)
     scale_mat = bounding_sphere_scale_mat(mesh.vertices)
     th = render_thermal(mesh, cams, config, progress)
+    cams = [output_camera(c, config) for c in cams]  # a mosaic's demosaiced pixels
 
     thermal = Modality(
         name="thermal",
@@ -228,7 +235,7 @@ def simulate_scene(
         masks=th["masks"],
         stokes=th["stokes"],
         images=th["images"],
-        angles_rad=config.angles_rad,
+        angles_rad=output_angles_rad(config),
         aolp=np.asarray(polarimetry.aolp(th["stokes"]), dtype=np.float32),
         meta=_thermal_meta(config),
     )
