@@ -12,8 +12,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
-import math
-import typing
 from dataclasses import dataclass
 from typing import Any
 
@@ -89,16 +87,6 @@ class TrainConfig:
     """``none`` or ``reliability`` (``tpmvs.recon.reliability.aolp_reliability`` weights)."""
     reliability_noise: float | None = None
     """Noise level handed to ``aolp_reliability`` (s0 units); None: its default."""
-    phase: str = "emission"
-    """Emission- or reflection-dominated AoLP (``tpmvs.recon.phase``): ``emission``
-    (AoLP = φ everywhere, the paper), ``scene`` (one phase per scene from the object's
-    s0 against the background's), ``pixel`` (per pixel from the same test) or ``latent``
-    (``pixel`` as a prior, then per observation the phase the current normal fits)."""
-    phase_margin: float = 0.05
-    """``latent``: how much better (squared sine) the other phase must fit to be taken."""
-    phase_latent_start: float = 0.25
-    """``latent``: share of the training run on the ``pixel`` prior alone before the
-    per-observation choice starts (the first normals are the initial sphere's)."""
     trace: TraceConfig = dataclasses.field(default_factory=TraceConfig)
     """Sphere tracer of the camera rays."""
     vis: VisibilityConfig = dataclasses.field(default_factory=VisibilityConfig)
@@ -152,50 +140,14 @@ def _build(cls, d: dict[str, Any], where: str):
     if unknown:
         raise InputError(where, f"unknown option(s) {unknown}; known: {sorted(fields)}")
     kw = {}
-    hints = typing.get_type_hints(cls)
     for name, value in d.items():
         default = getattr(cls(), name)
         if dataclasses.is_dataclass(default):
             value = _build(type(default), value, f"{where}.{name}")
-        else:
-            value = _typed(value, hints[name], f"{where}.{name}")
+        elif isinstance(default, tuple):
+            value = tuple(value)
         kw[name] = value
     return cls(**kw)
-
-
-def _typed(value: Any, hint: Any, where: str) -> Any:
-    """``value`` checked against the field's annotation (int, float, str, bool,
-    ``X | None``, ``tuple[int, ...]``, ``dict``); ints are accepted as floats."""
-    args = typing.get_args(hint)
-    if type(None) in args:
-        if value is None:
-            return None
-        hint = next(a for a in args if a is not type(None))
-    origin = typing.get_origin(hint) or hint
-    ok = {
-        bool: lambda v: isinstance(v, bool),
-        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
-        float: lambda v: (
-            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-        ),
-        str: lambda v: isinstance(v, str),
-        dict: lambda v: isinstance(v, dict),
-        tuple: lambda v: (
-            isinstance(v, (list, tuple))
-            and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
-        ),
-    }.get(origin)
-    if ok is None or ok(value):
-        return tuple(value) if origin is tuple else float(value) if origin is float else value
-    want = {
-        bool: "true or false",
-        int: "an integer",
-        float: "a finite number",
-        str: "a string",
-        dict: "a mapping",
-        tuple: "a list of integers",
-    }[origin]
-    raise InputError(where, f"must be {want}, got {value!r}"[:300])
 
 
 _SMALL = TrainConfig(
@@ -276,7 +228,7 @@ def parse_overrides(items: list[str]) -> dict:
             raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
         try:
             value = json.loads(text)
-        except (ValueError, RecursionError):  # not JSON (or absurdly nested): a string
+        except ValueError:
             value = text
         *path, last = key.strip().split(".")
         node = out

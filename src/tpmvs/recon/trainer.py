@@ -19,8 +19,6 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from tpmvs._lock import locks_folder
-from tpmvs._provenance import environment
 from tpmvs.data.types import Scene
 from tpmvs.errors import InputError, TpmvsError
 from tpmvs.fields import SDFField, make_field
@@ -186,8 +184,6 @@ class Run:
             g["lr"] = self.lr_at(self.step)
         if hasattr(self.field, "set_step"):  # coarse-to-fine fields (tpmvs.fields.grid)
             self.field.set_step(self.step)
-        if hasattr(self.method, "set_progress"):  # phase=latent starts part-way
-            self.method.set_progress(self.step / max(self.total_steps, 1))
         if self.depth_vis is not None:
             self.depth_vis.maybe_refresh(self.field, self.step)
         self.optim.zero_grad(set_to_none=True)
@@ -206,7 +202,6 @@ class Run:
         return logs
 
 
-@locks_folder("out_dir")
 def reconstruct(
     scene: Scene,
     out_dir: Path | str,
@@ -244,17 +239,10 @@ def reconstruct(
     resolved = {
         **config.to_dict(),
         "resolved_device": str(device),
-        "environment": environment(device, config.seed),
         "resolved_cpu_threads": threads,
         "steps_per_epoch": run.steps_per_epoch,
         "total_steps": run.total_steps,
     }
-    report = getattr(run.method, "report", None)
-    if report is not None:  # tpmvs.recon.phase: contrast with the room, phase
-        resolved["phase_report"] = report
-        for key in ("warning", "cold_warning"):
-            if report.get(key):
-                print(report[key], file=sys.stderr)
     atomic_write_bytes(out / "config.json", json.dumps(resolved, indent=2).encode())
     writer = _tensorboard(out) if config.tensorboard else None
     history, rollbacks = [], 0
@@ -291,8 +279,6 @@ def reconstruct(
             if run.step % config.log_every == 0 or run.step == run.total_steps:
                 logs["step"] = run.step
                 logs["train_s"] = clock()
-                if getattr(run.method, "flip_share", None) is not None:
-                    logs["phase_flip"] = run.method.flip_share  # phase=latent
                 history.append(logs)
                 bar.set_postfix(
                     {k: f"{logs[k]:.3g}" for k in ("tsc", "silhouette", "eikonal") if k in logs}
