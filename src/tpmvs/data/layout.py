@@ -9,6 +9,7 @@ SCENE/<modality>/stokes/<iii>.npy|.tiff   kind "stokes"
 SCENE/<modality>/aolp/<iii>.png           kind "aolp_png" (MVAS style)
 SCENE/<modality>/masks/<iii>.png
 SCENE/gt/mesh.ply, gt/<modality>_normals/<iii>.npy
+SCENE/gt/vertex_temperature_K.npy, gt/vertex_eta.npy   per vertex of gt/mesh.ply
 ```
 """
 
@@ -55,6 +56,13 @@ def aolp_path(mod_dir: Path, i: int) -> Path:
 
 def normals_path(root: Path, modality: str, i: int) -> Path:
     return root / "gt" / f"{modality}_normals" / f"{view_tag(i)}.npy"
+
+
+GT_VERTEX_FILES = {
+    "vertex_temperature_K": "vertex_temperature_K.npy",
+    "vertex_eta": "vertex_eta.npy",
+}
+"""``GroundTruth`` attribute -> file in ``gt/``: one value per vertex of ``gt/mesh.ply``."""
 
 
 @dataclass(frozen=True)

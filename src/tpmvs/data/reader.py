@@ -264,14 +264,19 @@ def read_gt(root: Path, mods: dict[str, Modality | None], rep: Reporter) -> Grou
     """``gt/mesh.ply`` and ``gt/<modality>_normals/`` where present."""
     gt = GroundTruth()
     mesh = root / "gt" / "mesh.ply"
+    n_vertices = None
     if mesh.exists():
         from tpmvs.data.meshes import read_mesh
 
         try:
-            read_mesh(mesh, process=False)
+            n_vertices = len(read_mesh(mesh, process=False).vertices)
             gt.mesh_path = mesh
         except SceneError as e:
             rep.error(e.path, e.fault)
+    for attr, fname in L.GT_VERTEX_FILES.items():
+        p = root / "gt" / fname
+        if p.exists():
+            setattr(gt, attr, _read_vertex_values(p, n_vertices, rep))
     for name, m in mods.items():
         folder = root / "gt" / f"{name}_normals"
         if m is None or not folder.is_dir():
@@ -283,3 +288,24 @@ def read_gt(root: Path, mods: dict[str, Modality | None], rep: Reporter) -> Grou
         if all(x is not None for x in normals):
             setattr(gt, f"{name}_normals", np.stack(normals))
     return gt
+
+
+def _read_vertex_values(p: Path, n_vertices: int | None, rep: Reporter) -> np.ndarray | None:
+    """``gt/vertex_*.npy``: ``(V,)`` finite values, one per vertex of ``gt/mesh.ply``."""
+    if n_vertices is None:
+        rep.error(p, "needs gt/mesh.ply (one value per vertex of it), which is missing or bad")
+        return None
+    try:
+        a = np.load(p, allow_pickle=False)
+    except Exception as e:  # any decoder failure is a fault of the file
+        rep.error(p, f"cannot be read ({type(e).__name__}: {e})")
+        return None
+    if a.shape != (n_vertices,) or a.dtype.kind not in "fc":
+        rep.error(
+            p, f"must hold ({n_vertices},) numbers (one per mesh vertex), got {a.shape} {a.dtype}"
+        )
+        return None
+    if not np.isfinite(a).all():
+        rep.error(p, "has non-finite values")
+        return None
+    return a.astype(np.complex128 if a.dtype.kind == "c" else np.float64, copy=False)

@@ -100,11 +100,17 @@ class GroundTruth:
         thermal_normals: ``(N, H, W, 3)`` float32 world-frame unit normals, NaN off
             the object, or None.
         visible_normals: the same for the visible views (``gt/visible_normals/``).
+        vertex_temperature_K: ``(V,)`` float64 surface temperature, kelvin, at each
+            vertex of ``gt/mesh.ply`` (``gt/vertex_temperature_K.npy``), or None.
+        vertex_eta: ``(V,)`` refractive index at each vertex of ``gt/mesh.ply``, float64
+            or complex128 ``n + iκ`` where a part is a metal (``gt/vertex_eta.npy``), or None.
     """
 
     mesh_path: Path | None = None
     thermal_normals: np.ndarray | None = None
     visible_normals: np.ndarray | None = None
+    vertex_temperature_K: np.ndarray | None = None
+    vertex_eta: np.ndarray | None = None
 
 
 @dataclass

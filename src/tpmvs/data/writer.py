@@ -66,10 +66,21 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
         meta["format"] = FORMAT
         (tmp / "scene.json").write_text(json.dumps(to_jsonable(meta), indent=2) + "\n")
         _swap_into_place(tmp, path)
+    except OSError as e:  # a full disk, a file-size limit: nothing appears at path
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise SceneError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     return path
+
+
+def _os_fault(e: OSError) -> str:
+    """``strerror`` of ``e`` with the file it concerns, if known."""
+    what = e.strerror or str(e) or type(e).__name__
+    if e.errno is None:  # NumPy's short write ("81920 requested and 932 written")
+        what = f"{what}: the disk is full or a file-size limit was reached"
+    return f"{what}: {Path(e.filename).name}" if e.filename else what
 
 
 def _sibling_tempdir(path: Path, tag: str) -> Path:
@@ -100,6 +111,8 @@ def staged_folder(path: str | Path) -> Iterator[Path]:
     try:
         yield base / path.name
         _swap_into_place(base / path.name, path)
+    except OSError as e:
+        raise SceneError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
     finally:
         shutil.rmtree(base, ignore_errors=True)
 
@@ -225,6 +238,15 @@ def _write_gt(root: Path, scene: Scene, gt_mesh: Any) -> None:
 
             src = trimesh.load(src, force="mesh")
         src.export(gt / "mesh.ply")
+    for attr, fname in L.GT_VERTEX_FILES.items():
+        values = getattr(scene.gt, attr, None)
+        if values is None:
+            continue
+        if src is None:
+            raise InputError(f"scene.gt.{attr}", "needs gt/mesh.ply (the mesh it follows)")
+        values = _check(f"scene.gt.{attr}", values, (len(src.vertices),))
+        dtype = np.complex128 if np.iscomplexobj(values) else np.float64
+        np.save(gt / fname, values.astype(dtype))
     for mname, normals in (
         ("thermal", scene.gt.thermal_normals),
         ("visible", getattr(scene.gt, "visible_normals", None)),

@@ -11,6 +11,16 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from tpmvs.errors import InputError
+from tpmvs.simulate.temperature import TemperatureField
+
+ALUMINIUM_ETA = complex(31.3, 104.1)
+"""Complex refractive index ``n + iκ`` of aluminium at 10 µm: the Drude fit of Ordal et
+al., Appl. Opt. 22, 1099 (1983) (ω_p = 1.19e5 cm⁻¹, ω_τ = 660 cm⁻¹). Over 8–14 µm it runs
+from 21.5 + 86.9i to 52.0 + 133.0i, yet the normal emissivity stays 0.0107–0.0102
+(docs/conventions.md §16)."""
+
+NAMED_ETAS = {"aluminium": ALUMINIUM_ETA, "aluminum": ALUMINIUM_ETA}
+"""Materials that ``--eta`` accepts by name."""
 
 
 @dataclass(frozen=True)
@@ -63,12 +73,29 @@ class HotSource:
     """Also draw it in the images (unpolarized, emissivity 1); it is never in the masks."""
     with_camera: bool = False
     """Fixed in the lab, beside the turntable: it turns round the object with the camera."""
+    camera_frame: bool = False
+    """``center_m`` is in each view's camera frame (OpenCV: x right, y down, z forward,
+    metres): it moves with the camera, like the camera's own body or the operator
+    standing behind it. Such sources should not be ``drawn`` (they are behind the lens)."""
 
 
 def hot_point_source(size_m: float, t_K: float = 373.15) -> HotSource:
     """A small hot lamp in the lab, above the camera and to its side: a highlight on the
     object's upper front."""
     return HotSource((0.8 * size_m, 2.0 * size_m, 2.0 * size_m), 0.2 * size_m, t_K, True, True)
+
+
+def camera_body(t_K: float = 308.15) -> HotSource:
+    """The thermal camera's own housing, a few kelvin above the room (a Boson-class core
+    and its lens barrel): a 4 cm sphere just behind the lens, reflected by the surfaces
+    that face the camera."""
+    return HotSource((0.0, 0.0, -0.04), 0.04, t_K, drawn=False, camera_frame=True)
+
+
+def operator(t_K: float = 306.15) -> HotSource:
+    """The person at the camera: a 0.3 m sphere (the torso, clothing at ~33 °C) half a
+    metre behind the camera and 0.3 m to its right, moving with it."""
+    return HotSource((0.3, 0.0, -0.5), 0.3, t_K, drawn=False, camera_frame=True)
 
 
 def hot_neighbour(size_m: float, t_K: float = 333.15) -> HotSource:
@@ -112,11 +139,17 @@ class SimConfig:
     sensor: Sensor = field(default_factory=Sensor)
     """The thermal camera."""
     t_object_K: float = 318.15
-    """Object temperature, kelvin (uniform over the object)."""
+    """Object temperature, kelvin (uniform unless ``temperature`` says otherwise)."""
+    temperature: TemperatureField | None = None
+    """Non-uniform object temperature (gradient, hot spot); None: ``t_object_K`` everywhere."""
     t_env_K: float = 296.15
     """Temperature of the uniform blackbody environment, kelvin."""
-    eta: float | tuple[float, ...] = 1.5
-    """Refractive index in the band: one value, or one per part (the tumbler has 2)."""
+    eta: float | complex | tuple[float | complex, ...] = 1.5
+    """Refractive index in the band: one value, or one per part (the tumbler has 2); a
+    complex ``n + iκ`` (κ > 0) is a metal or an absorbing medium (``ALUMINIUM_ETA``)."""
+    depolarization: float | tuple[float, ...] = 0.0
+    """Rough surface: fraction of the linear polarization (s1, s2) lost, in [0, 1], one
+    value or one per part; the Mueller matrix ``(1 − d) I + d D(1)`` (paper's D(ρ))."""
     band_m: tuple[float, float] = (8e-6, 14e-6)
     """Sensor band, metres."""
     reflect_env: bool = True
@@ -182,7 +215,14 @@ class SimConfig:
                 self.extinction_ratio is None or self.extinction_ratio > 1,
                 "must be T_max/T_min > 1 (None: ideal polarizer)",
             ),
-            "eta": (all(e > 1 for e in self.etas), "must be a refractive index > 1"),
+            "eta": (
+                all(_eta_ok(e) for e in self.etas),
+                "must be a refractive index > 1, or complex n + iκ with n > 0, κ > 0",
+            ),
+            "depolarization": (
+                all(0 <= d <= 1 for d in self.depolarizations),
+                "must be a fraction in [0, 1] (one value or one per part)",
+            ),
             "angles_deg": (
                 len({round(a % 180.0, 6) for a in self.angles_deg}) >= 3,
                 "needs at least 3 distinct polarizer angles mod 180 degrees",
@@ -195,9 +235,16 @@ class SimConfig:
         _check_mosaic(self)
 
     @property
-    def etas(self) -> tuple[float, ...]:
-        """Refractive index per part."""
-        return tuple(self.eta) if isinstance(self.eta, (tuple, list)) else (float(self.eta),)
+    def etas(self) -> tuple[float | complex, ...]:
+        """Refractive index per part (complex where it is a metal)."""
+        values = self.eta if isinstance(self.eta, (tuple, list)) else (self.eta,)
+        return tuple(_as_eta(e) for e in values)
+
+    @property
+    def depolarizations(self) -> tuple[float, ...]:
+        """Depolarization factor per part."""
+        d = self.depolarization
+        return tuple(float(x) for x in d) if isinstance(d, (tuple, list)) else (float(d),)
 
     @property
     def angles_rad(self) -> np.ndarray:
@@ -208,4 +255,22 @@ class SimConfig:
         """The resolved config as plain JSON types (stored in ``scene.json``)."""
         d = asdict(self)
         d["sensor"]["f_px"] = self.sensor.f_px
+        etas = [eta_to_json(e) for e in self.etas]
+        d["eta"] = etas if isinstance(self.eta, (tuple, list)) else etas[0]
         return d
+
+
+def _as_eta(e: float | complex) -> float | complex:
+    e = complex(e)
+    return e if e.imag != 0 else e.real
+
+
+def _eta_ok(e: float | complex) -> bool:
+    if isinstance(e, complex):
+        return bool(np.isfinite(e) and e.real > 0 and e.imag > 0)
+    return bool(e > 1)
+
+
+def eta_to_json(e: float | complex) -> float | dict:
+    """A refractive index as JSON: a number, or ``{"n": n, "k": κ}`` when complex."""
+    return {"n": e.real, "k": e.imag} if isinstance(e, complex) else float(e)

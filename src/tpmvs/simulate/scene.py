@@ -27,6 +27,7 @@ from tpmvs.simulate.config import HotSource, SimConfig
 from tpmvs.simulate.mosaic import mosaic_meta, output_angles_rad, output_camera, render_mosaic_view
 from tpmvs.simulate.objects import part_ids
 from tpmvs.simulate.raycast import MeshCaster
+from tpmvs.simulate.temperature import surface_temperature
 from tpmvs.simulate.thermal import noise_sigma, render_thermal_view
 
 COUNTS_BITS = 14
@@ -68,6 +69,8 @@ def counts_encoding(config: SimConfig) -> dict:
     """``encoding`` of 14-bit counts (``radiance = gain · counts + offset``) whose range
     holds every radiance of the scene with 25% head-room."""
     temps = [config.t_object_K, config.t_env_K, *(s.t_K for s in config.hot_sources)]
+    if config.temperature is not None:
+        temps += list(config.temperature.extremes(config))
     top = 1.25 * float(physics.band_radiance(max(temps), *config.band_m))
     return {
         "file": "tiff",
@@ -97,24 +100,35 @@ def _check_parts(mesh: trimesh.Trimesh, config: SimConfig) -> None:
     n_parts = int(part_ids(mesh).max()) + 1
     if len(config.etas) not in (1, n_parts):
         raise InputError("eta", f"has {len(config.etas)} values but the mesh has {n_parts} parts")
+    if len(config.depolarizations) not in (1, n_parts):
+        raise InputError(
+            "depolarization",
+            f"has {len(config.depolarizations)} values but the mesh has {n_parts} parts",
+        )
 
 
 def placed_sources(
     sources: tuple[HotSource, ...], cam: Camera, first: Camera, axis: np.ndarray
 ) -> tuple[HotSource, ...]:
     """World-frame hot sources for view ``cam``: ``with_camera`` sources turn about the
-    vertical line through ``axis`` by the camera's azimuth relative to ``first``."""
+    vertical line through ``axis`` by the camera's azimuth relative to ``first``;
+    ``camera_frame`` sources sit at ``center_m`` in ``cam``'s own frame."""
     a0, a = (np.arctan2(*(c.center - axis)[[1, 0]]) for c in (first, cam))
     c, s = np.cos(a - a0), np.sin(a - a0)
     rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    return tuple(
-        dataclasses.replace(
-            src, center_m=tuple(axis + rot @ (np.asarray(src.center_m) - axis)), with_camera=False
+
+    def place(src: HotSource) -> HotSource:
+        if src.camera_frame:  # x_cam = R x_world + t
+            center = cam.R.T @ (np.asarray(src.center_m, dtype=np.float64) - cam.t)
+        elif src.with_camera:
+            center = axis + rot @ (np.asarray(src.center_m) - axis)
+        else:
+            return src
+        return dataclasses.replace(
+            src, center_m=tuple(float(x) for x in center), with_camera=False, camera_frame=False
         )
-        if src.with_camera
-        else src
-        for src in sources
-    )
+
+    return tuple(place(src) for src in sources)
 
 
 def render_thermal(
@@ -196,6 +210,23 @@ def _visible_modality(mesh, cams, scale_mat, config, progress) -> Modality:
     )
 
 
+def vertex_ground_truth(mesh: trimesh.Trimesh, config: SimConfig) -> tuple[np.ndarray, np.ndarray]:
+    """``(V,)`` float64 temperature (kelvin) and ``(V,)`` η (float64, complex128 where a
+    part is a metal) at each vertex of ``mesh``; ``config.temperature`` resolved. A vertex
+    takes the η of the part of the first face that uses it."""
+    temps = surface_temperature(np.asarray(mesh.vertices), config)
+    parts = part_ids(mesh)
+    vpart = np.zeros(len(mesh.vertices), dtype=np.int64)
+    faces = np.asarray(mesh.faces)
+    # assigning in reverse face order leaves each vertex with its first face's part
+    vpart[faces[::-1].ravel()] = np.repeat(parts[::-1], 3)
+    etas = np.asarray(config.etas)
+    vertex_eta = etas[np.minimum(vpart, len(etas) - 1)]
+    if not np.iscomplexobj(vertex_eta):
+        vertex_eta = vertex_eta.astype(np.float64)
+    return temps.astype(np.float64), vertex_eta
+
+
 def simulate_scene(
     mesh: trimesh.Trimesh,
     out: str | Path | None,
@@ -217,11 +248,14 @@ def simulate_scene(
 
     Returns:
         The :class:`~tpmvs.data.types.Scene` (thermal modality with ``images``,
-        ``stokes``, ``aolp``; optional visible; ``gt.thermal_normals``).
+        ``stokes``, ``aolp``; optional visible; ``gt.thermal_normals``,
+        ``gt.vertex_temperature_K`` and ``gt.vertex_eta`` per vertex of ``mesh``).
     """
     config = config or SimConfig()
     if len(mesh.faces) == 0:
         raise InputError("mesh", "has no faces")
+    if config.temperature is not None:
+        config = dataclasses.replace(config, temperature=config.temperature.for_mesh(mesh))
     start = time.perf_counter()
     cams = thermal_cameras(mesh, config)
     scale_mat = bounding_sphere_scale_mat(mesh.vertices)
@@ -244,6 +278,7 @@ def simulate_scene(
     sim["distance_m"] = float(np.linalg.norm(cams[0].center - 0.5 * mesh.bounds.sum(0)))
     sim.update(object=object_name, seconds=round(time.perf_counter() - start, 3))
     meta = {"units": "m", "simulation": sim}
+    vertex_t, vertex_eta = vertex_ground_truth(mesh, config)
     scene = Scene(
         root=Path(out) if out is not None else Path("."),
         meta=meta,
@@ -252,6 +287,8 @@ def simulate_scene(
         gt=GroundTruth(
             thermal_normals=th["normals"],
             visible_normals=None if visible is None else world_normals(mesh, visible.cameras),
+            vertex_temperature_K=vertex_t,
+            vertex_eta=vertex_eta,
         ),
     )
     if out is not None:

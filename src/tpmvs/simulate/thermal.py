@@ -2,16 +2,20 @@
 
 The radiometric model per object pixel (plane-of-incidence frame, first axis = p):
 
-* emission of an opaque dielectric at ``t_object_K`` plus the specular reflection
-  of a uniform blackbody environment at ``t_env_K`` —
+* emission of an opaque body (η real, or complex for a metal) at the local surface
+  temperature (``t_object_K``, or :class:`~tpmvs.simulate.temperature.TemperatureField`)
+  plus the specular reflection of a uniform blackbody environment at ``t_env_K`` —
   :func:`tpmvs.physics.opaque_body_stokes`;
 * one specular bounce that sees something other than the environment: the mirror
   ray of the view ray is cast once; if it hits the object itself (a concavity)
-  the incident radiance is the object's blackbody radiance, if it hits a
+  the incident radiance is the object's blackbody radiance at the hit point's
+  temperature, if it hits a
   :class:`~tpmvs.simulate.config.HotSource` sphere first it is that source's.
   The difference to the environment is reflected with the Fresnel intensity
   coefficients ``(r_s, r_p)`` of unpolarized light — no multiple bounces, no
   diffuse reflection, no polarization of the incident light;
+* a rough part keeps only ``1 − d`` of its linear polarization (``depolarization`` d:
+  the Mueller matrix ``(1 − d) I + d D(1)``, D the paper's depolarizer);
 * rotation into the image frame by the normal's azimuth φ, so emission has AoLP = φ.
 
 Background pixels see the environment directly: unpolarized ``B(t_env_K)``, or a
@@ -32,6 +36,7 @@ from tpmvs import physics, polarimetry
 from tpmvs.geometry import Camera, normal_azimuth, pixel_grid, pixel_rays, zenith_angle
 from tpmvs.simulate.config import HotSource, SimConfig
 from tpmvs.simulate.raycast import Hits, MeshCaster
+from tpmvs.simulate.temperature import surface_temperature
 
 
 @dataclass
@@ -58,7 +63,7 @@ def noise_sigma(config: SimConfig) -> float:
     return config.netd_K * dbdt / np.sqrt(config.n_average)
 
 
-def reflected_stokes(theta: np.ndarray, eta: float, radiance: np.ndarray) -> np.ndarray:
+def reflected_stokes(theta: np.ndarray, eta: complex, radiance: np.ndarray) -> np.ndarray:
     """``(..., 3)`` Stokes, plane-of-incidence frame (p first), of unpolarized
     ``radiance`` ``(...)`` reflected specularly at zenith ``theta`` ``(...)``:
     ``(½(r_s + r_p) L, ½(r_p − r_s) L, 0)`` (s-polarized: s1 ≤ 0)."""
@@ -104,7 +109,8 @@ def _incident_excess(
         _, ray, loc = caster.first_hit_ids(origins[leaves], mirror[leaves])
         ray = leaves[ray]
         nearest[ray] = np.linalg.norm(loc - origins[ray], axis=1)
-        excess[ray] = physics.band_radiance(config.t_object_K, *band) - env
+        t_hit = surface_temperature(loc, config)
+        excess[ray] = physics.band_radiance(t_hit, *band) - env
     for src in config.hot_sources:
         t = _sphere_hit_distance(origins, mirror, src)
         closer = t < nearest
@@ -121,7 +127,8 @@ def object_stokes(
     points, normals, part = hits.points, hits.normals, hits.part
     theta = zenith_angle(normals, points, cam.center)
     phi = normal_azimuth(normals @ cam.R.T)
-    etas = config.etas
+    etas, depol = config.etas, config.depolarizations
+    t_local = surface_temperature(points, config)
     excess = _incident_excess(caster, points, normals, hits.face_normals, dirs, config)
     env = physics.band_radiance(config.t_env_K, *config.band_m)
     s = np.zeros((len(points), 3))
@@ -129,11 +136,13 @@ def object_stokes(
         sel = part == p
         eta = etas[min(int(p), len(etas) - 1)]
         th = theta[sel]
-        sp = physics.opaque_body_stokes(th, eta, config.t_object_K, config.t_env_K, config.band_m)
+        sp = physics.opaque_body_stokes(th, eta, t_local[sel], config.t_env_K, config.band_m)
         sp = np.asarray(sp, dtype=np.float64)
         if not config.reflect_env:
             sp = sp - reflected_stokes(th, eta, np.full(th.shape, env))
-        s[sel] = sp + reflected_stokes(th, eta, excess[sel])
+        sp = sp + reflected_stokes(th, eta, excess[sel])
+        sp[:, 1:] *= 1.0 - depol[min(int(p), len(depol) - 1)]
+        s[sel] = sp
     return np.asarray(physics.rotate_stokes(s, phi), dtype=np.float64)
 
 
