@@ -1,0 +1,150 @@
+"""Rotating polarizer against a single-shot thermal mosaic camera on the same object.
+
+    python benchmarks/bench_mosaic.py aolp [--mesh PATH] [--views 24] [--noisy SCENE ...]
+    python benchmarks/bench_mosaic.py table NAME=SCENE:RUN ...
+
+``aolp``: simulates (in memory, noise-free) the object seen by the rotating polarizer
+(320×256) and by mosaic sensors (640×512 and 320×256 raw, superpixel and bilinear
+demosaicing), and prints the AoLP error against the azimuth φ of the ground-truth
+normals, near edges and in the interior. Edges: object pixels within 1.5 px of a
+320×256 pixel of the silhouette or of a normal discontinuity (neighbouring GT normals
+more than 30° apart: occluding contours inside the silhouette, creases). Only pixels
+with zenith θ > 20° count (below, φ hardly changes the signal). ``--noisy`` adds the
+same numbers for scene folders on disk (their stored, noisy images).
+
+``table``: Chamfer and normal error of reconstructions (``RUN/metrics.json`` from
+``tpmvs evaluate``) beside the scene's AoLP errors, one row per ``NAME``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+from tpmvs.geometry import pixel_grid, pixel_rays
+from tpmvs.polarimetry import aolp
+from tpmvs.simulate import Sensor, SimConfig, load_object, simulate_scene
+
+SPOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes" / "spot.obj"
+
+SETUPS = {  # name: (raw sensor W, H, mosaic, demosaic)
+    "rotating 320x256": (320, 256, False, "superpixel"),
+    "mosaic 640x512 superpixel -> 320x256": (640, 512, True, "superpixel"),
+    "mosaic 640x512 bilinear -> 640x512": (640, 512, True, "bilinear"),
+    "mosaic 320x256 superpixel -> 160x128": (320, 256, True, "superpixel"),
+    "mosaic 320x256 bilinear -> 320x256": (320, 256, True, "bilinear"),
+}
+
+
+def edge_band(masks: np.ndarray, normals_cam: np.ndarray, width: int) -> np.ndarray:
+    """``(N, H, W)`` bool: object pixels within 1.5 px of a 320-wide pixel of the
+    silhouette or of a jump of more than 30° between neighbouring GT normals."""
+    jump = np.zeros_like(masks)
+    for axis in (1, 2):
+        dot = np.nansum(normals_cam * np.roll(normals_cam, 1, axis=axis), axis=-1)
+        j = (dot < np.cos(np.deg2rad(30))) & masks & np.roll(masks, 1, axis=axis)
+        jump |= j | np.roll(j, -1, axis=axis)
+    seeds = (~masks) | jump
+    px = width / 320.0  # distances in pixels of a 320-wide image
+    dist = np.stack([ndimage.distance_transform_edt(~s) for s in seeds]) / px
+    return masks & (dist <= 1.5)
+
+
+def aolp_errors(stokes, masks, normals_world, cameras) -> dict[str, float]:
+    """Mean and median AoLP error (degrees) against GT φ, edges vs interior."""
+    n = len(cameras)
+    h, w = masks.shape[1:]
+    ncam = np.stack([normals_world[i] @ cameras[i].R.T for i in range(n)])
+    phi = np.arctan2(ncam[..., 1], ncam[..., 0]) % np.pi
+    grid = pixel_grid(w, h).reshape(-1, 2)
+    cos_t = np.stack(
+        [
+            -(pixel_rays(grid, c.K, c.R, c.t)[1].reshape(h, w, 3) * normals_world[i]).sum(-1)
+            for i, c in enumerate(cameras)
+        ]
+    )
+    ok = masks & np.isfinite(phi) & (cos_t < np.cos(np.deg2rad(20)))
+    d = np.abs(np.asarray(aolp(stokes), np.float64) - phi) % np.pi
+    err = np.rad2deg(np.minimum(d, np.pi - d))
+    edge = edge_band(masks, ncam, w)
+    out = {}
+    for name, sel in (("edge", ok & edge), ("interior", ok & ~edge)):
+        out[f"{name}_mean"] = float(err[sel].mean())
+        out[f"{name}_median"] = float(np.median(err[sel]))
+        out[f"{name}_px"] = int(sel.sum())
+    return out
+
+
+def run_aolp(args: argparse.Namespace) -> None:
+    mesh = load_object(args.mesh, size_m=0.15)
+    print("| setup | scene px | edge px/view | AoLP err edge mean / median (°) | interior |")
+    print("| --- | --- | --- | --- | --- |")
+    for name, (w, h, mos, dem) in SETUPS.items():
+        sensor = Sensor(width=w, height=h, pitch_um=12.0 * 320 / w)
+        config = SimConfig(
+            n_views=args.views, sensor=sensor, netd_K=0.0, thermal_mosaic=mos, mosaic_demosaic=dem
+        )
+        scene = simulate_scene(mesh, None, config, progress=False)
+        th = scene.thermal
+        e = aolp_errors(th.stokes, th.masks, scene.gt.thermal_normals, th.cameras)
+        print(_row(f"{name}, noise-free", th, e, args.views))
+    for path in args.noisy:
+        from tpmvs.data import load_scene
+
+        scene = load_scene(path)
+        th = scene.thermal
+        e = aolp_errors(th.stokes, th.masks, scene.gt.thermal_normals, th.cameras)
+        print(_row(f"`{path}` (noisy, as stored)", th, e, th.n_views))
+
+
+def _row(name, th, e, views) -> str:
+    return (
+        f"| {name} | {th.width}x{th.height} | {e['edge_px'] / views:.0f} | "
+        f"{e['edge_mean']:.2f} / {e['edge_median']:.2f} | "
+        f"{e['interior_mean']:.2f} / {e['interior_median']:.2f} |"
+    )
+
+
+def run_table(args: argparse.Namespace) -> None:
+    from tpmvs.data import load_scene
+
+    print(
+        "| setup | scene px | Chamfer (% diag) | normal MAE / median (°) "
+        "| AoLP err edge / interior (° mean) |"
+    )
+    print("| --- | --- | --- | --- | --- |")
+    for item in args.runs:
+        name, rest = item.split("=", 1)
+        scene_dir, run_dir = rest.split(":", 1)
+        m = json.loads((Path(run_dir) / "metrics.json").read_text())
+        scene = load_scene(scene_dir)
+        th = scene.thermal
+        e = aolp_errors(th.stokes, th.masks, scene.gt.thermal_normals, th.cameras)
+        print(
+            f"| {name} | {th.width}x{th.height} | {100 * m['chamfer_rel']:.4f} | "
+            f"{m['normal_mae_deg']:.2f} / {m.get('normal_median_deg', float('nan')):.2f} | "
+            f"{e['edge_mean']:.2f} / {e['interior_mean']:.2f} |"
+        )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    a = sub.add_parser("aolp", help="AoLP error near edges vs interior, noise-free setups")
+    a.add_argument("--mesh", default=str(SPOT), help="mesh file (y-up OBJ) or a built-in")
+    a.add_argument("--views", type=int, default=24, help="turntable views")
+    a.add_argument("--noisy", nargs="*", default=[], help="scene folders to evaluate too")
+    a.set_defaults(func=run_aolp)
+    t = sub.add_parser("table", help="reconstruction metrics beside AoLP errors")
+    t.add_argument("runs", nargs="+", metavar="NAME=SCENE:RUN", help="a row")
+    t.set_defaults(func=run_table)
+    args = ap.parse_args()
+    args.func(args)
+
+
+if __name__ == "__main__":
+    main()
