@@ -27,13 +27,16 @@ On network file systems ``flock`` is as reliable as the server's locking.
 from __future__ import annotations
 
 import contextlib
+import functools
+import inspect
 import os
 import socket
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
+from tpmvs._atomic import make_parent
 from tpmvs.errors import SceneError
 
 try:
@@ -116,10 +119,7 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[Path]:
             _held[path] = (me, held[1], held[2] + 1)
             fd = None
         else:
-            try:
-                path.parent.mkdir(parents=True, exist_ok=True)
-            except OSError as e:
-                raise SceneError(folder, f"cannot create its parent folder ({e.strerror})") from e
+            make_parent(path)  # SceneError naming a file in the way, if one is
             fd = _acquire(path, folder)
             _held[path] = (me, fd, 1)
     try:
@@ -136,4 +136,24 @@ def folder_lock(folder: str | os.PathLike) -> Iterator[Path]:
                 os.close(fd)
 
 
-__all__ = ["folder_lock", "lock_path"]
+def locks_folder(param: str) -> Callable[[Callable], Callable]:
+    """Decorator: the function holds :func:`folder_lock` on its argument ``param``
+    (the output folder) for its whole call; no lock where that argument is None."""
+
+    def decorate(fn: Callable) -> Callable:
+        sig = inspect.signature(fn)
+
+        @functools.wraps(fn)
+        def locked(*args, **kwargs):
+            folder = sig.bind(*args, **kwargs).arguments.get(param)
+            if folder is None:
+                return fn(*args, **kwargs)
+            with folder_lock(folder):
+                return fn(*args, **kwargs)
+
+        return locked
+
+    return decorate
+
+
+__all__ = ["folder_lock", "lock_path", "locks_folder"]

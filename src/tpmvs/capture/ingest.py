@@ -18,6 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from tpmvs._atomic import atomic_write_text
+from tpmvs._lock import locks_folder
 from tpmvs.capture import preprocess as P
 from tpmvs.capture.boards import to_uint8
 from tpmvs.capture.layout import Capture, list_images, load_capture, read_image
@@ -127,6 +128,7 @@ def _modality_arrays(capture: Capture, rig: RigCalibration, name: str) -> tuple[
     return np.stack(imgs), np.stack(stks), np.stack(masks), np.asarray(angles, np.float64)
 
 
+@locks_folder("scene_dir")
 def ingest_capture(
     capture_dir: str | Path, scene_dir: str | Path, force: bool = False, recalibrate: bool = False
 ) -> IngestReport:

@@ -14,6 +14,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from tpmvs._limits import check_image_header
 from tpmvs._safe_json import read_json
 from tpmvs.capture.boards import BoardSpec
 from tpmvs.errors import InputError, SceneError
@@ -103,7 +104,7 @@ def _camera(d: Any, name: str) -> CameraSpec:
             f"needs at least 3 distinct angles mod 180 to determine linear Stokes, got {angles}",
         )
     er = d.get("extinction_ratio")
-    if er is not None and not float(er) > 1:
+    if er is not None and (isinstance(er, bool) or not isinstance(er, (int, float)) or not er > 1):
         raise InputError(f"{name}.extinction_ratio", f"must be > 1 (Tmax/Tmin), got {er!r}")
     layout, demosaic = d.get("layout", "IMX250MZR"), d.get("demosaic", "superpixel")
     if kind == "mosaic":
@@ -200,6 +201,7 @@ def read_image(path: Path) -> np.ndarray:
     path = Path(path)
     if not path.is_file():
         raise SceneError(path, "missing")
+    check_image_header(path)  # a huge frame is refused from its header, not decoded
     if path.suffix.lower() in (".tif", ".tiff"):
         import tifffile
 

@@ -51,6 +51,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def describe_os_error(e: OSError) -> str:
+    """One line for an operating-system fault: the file, then what went wrong."""
+    where = e.filename if e.filename is not None else ""
+    what = e.strerror or str(e) or type(e).__name__
+    return f"{where}: {what}" if where else what
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -61,6 +68,15 @@ def main(argv: list[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except TpmvsError as e:
         print(f"tpmvs {args.command}: error: {e}", file=sys.stderr)
+        return 1
+    except OSError as e:  # a full disk, a file-size limit, a folder made read-only meanwhile
+        print(f"tpmvs {args.command}: error: {describe_os_error(e)}", file=sys.stderr)
+        return 1
+    except MemoryError:
+        print(
+            f"tpmvs {args.command}: error: out of memory (see docs/hardening.md for the bounds)",
+            file=sys.stderr,
+        )
         return 1
     except KeyboardInterrupt:
         print(f"tpmvs {args.command}: interrupted", file=sys.stderr)

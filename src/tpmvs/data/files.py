@@ -175,6 +175,10 @@ def read_cameras(
     except Exception as e:
         rep.error(p, f"cannot be read as .npz ({type(e).__name__}: {e})")
         return None, None
+    for k, a in arrays.items():  # strings, complex numbers: refused, not cast
+        if re.fullmatch(r"(world|scale)_mat_\d+", k) and a.dtype.kind not in "fiu":
+            rep.error(p, f"{k} must hold real numbers, got dtype {a.dtype}")
+            return None, None
     views = {int(k.rsplit("_", 1)[1]) for k in arrays if re.fullmatch(r"world_mat_\d+", k)}
     extra = sorted(views - set(range(n)))
     if extra:

@@ -6,13 +6,14 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
+from tpmvs._limits import check_memory
+from tpmvs._safe_json import read_json
 from tpmvs.data import files as F
 from tpmvs.data import layout as L
 from tpmvs.data.mosaic import check_mosaic_entry
@@ -40,12 +41,9 @@ def read_scene(root: Path, modalities: tuple[str, ...], rep: Reporter) -> Scene 
         rep.error(jpath, "is missing: not a tpmvs scene folder")
         return None
     try:
-        meta = json.loads(jpath.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        rep.error(jpath, f"is not valid JSON ({e})")
-        return None
-    if not isinstance(meta, dict):
-        rep.error(jpath, "must hold a JSON object")
+        meta = read_json(jpath)
+    except SceneError as e:
+        rep.error(e.path, e.fault)
         return None
     if meta.get("format") != FORMAT:
         rep.error(jpath, f"format is {meta.get('format')!r}, expected {FORMAT!r}")
@@ -119,6 +117,11 @@ def read_modality(root: Path, name: str, entry: Any, rep: Reporter) -> Modality 
     if not (w and h and n):
         return None
     check_mosaic_entry(entry, w, h, where, jpath, rep)
+    try:
+        check_memory(jpath, modality_bytes(entry, n, h, w), f"reading {where} ({n} views {w}x{h})")
+    except SceneError as e:
+        rep.error(e.path, e.fault)
+        return None
     if not d.is_dir():
         rep.error(d, "is missing (scene.json lists this modality)")
         return None
@@ -137,6 +140,16 @@ def read_modality(root: Path, name: str, entry: Any, rep: Reporter) -> Modality 
     if m.stokes is not None:
         _warn_unphysical(d, m.stokes, m.masks, rep)
     return m
+
+
+def modality_bytes(entry: dict[str, Any], n: int, h: int, w: int) -> int:
+    """Bytes a modality of ``n`` views ``h`` x ``w`` holds once read and on its way
+    to a reconstruction: ``4·A`` (float32 images at ``A`` angles) + 12 (Stokes)
+    + 4 (AoLP) + 1 (mask) + 24 (float64 Stokes while solving) + 32 (the
+    trainer's per-pixel tensors) bytes per pixel."""
+    angles = entry.get("polarizer_angles_deg")
+    n_angles = len(angles) if isinstance(angles, list) else 4
+    return n * h * w * (4 * n_angles + 73)
 
 
 def _check_extra_views(d: Path, n: int, rep: Reporter) -> None:

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from tpmvs._atomic import atomic_write_text
+from tpmvs._lock import locks_folder
 from tpmvs.errors import InputError
 from tpmvs.evaluate.report import write_json
 
@@ -223,6 +224,7 @@ def _row(obj: BenchObject, method: str, cfg: Any, m: dict[str, Any], train_s: fl
     }
 
 
+@locks_folder("out")
 def run_benchmark(
     objects: list[str],
     methods: list[str],

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from tpmvs._lock import locks_folder
 from tpmvs.data.types import Scene
 from tpmvs.errors import InputError, SceneError
 from tpmvs.evaluate.align import ALIGN_KINDS, align_meshes
@@ -33,6 +34,7 @@ def _load(scene: str | Path | Scene) -> Scene:
     return load_scene(scene, modalities=("thermal",))
 
 
+@locks_folder("out_dir")
 def evaluate_run(
     out_dir: str | Path,
     scene: str | Path | Scene,

@@ -12,6 +12,8 @@ from __future__ import annotations
 import copy
 import dataclasses
 import json
+import math
+import typing
 from dataclasses import dataclass
 from typing import Any
 
@@ -140,14 +142,50 @@ def _build(cls, d: dict[str, Any], where: str):
     if unknown:
         raise InputError(where, f"unknown option(s) {unknown}; known: {sorted(fields)}")
     kw = {}
+    hints = typing.get_type_hints(cls)
     for name, value in d.items():
         default = getattr(cls(), name)
         if dataclasses.is_dataclass(default):
             value = _build(type(default), value, f"{where}.{name}")
-        elif isinstance(default, tuple):
-            value = tuple(value)
+        else:
+            value = _typed(value, hints[name], f"{where}.{name}")
         kw[name] = value
     return cls(**kw)
+
+
+def _typed(value: Any, hint: Any, where: str) -> Any:
+    """``value`` checked against the field's annotation (int, float, str, bool,
+    ``X | None``, ``tuple[int, ...]``, ``dict``); ints are accepted as floats."""
+    args = typing.get_args(hint)
+    if type(None) in args:
+        if value is None:
+            return None
+        hint = next(a for a in args if a is not type(None))
+    origin = typing.get_origin(hint) or hint
+    ok = {
+        bool: lambda v: isinstance(v, bool),
+        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+        float: lambda v: (
+            isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        ),
+        str: lambda v: isinstance(v, str),
+        dict: lambda v: isinstance(v, dict),
+        tuple: lambda v: (
+            isinstance(v, (list, tuple))
+            and all(isinstance(x, int) and not isinstance(x, bool) for x in v)
+        ),
+    }.get(origin)
+    if ok is None or ok(value):
+        return tuple(value) if origin is tuple else float(value) if origin is float else value
+    want = {
+        bool: "true or false",
+        int: "an integer",
+        float: "a finite number",
+        str: "a string",
+        dict: "a mapping",
+        tuple: "a list of integers",
+    }[origin]
+    raise InputError(where, f"must be {want}, got {value!r}"[:300])
 
 
 _SMALL = TrainConfig(
@@ -228,7 +266,7 @@ def parse_overrides(items: list[str]) -> dict:
             raise InputError("--set", f"expected KEY=VALUE, got {item!r}")
         try:
             value = json.loads(text)
-        except ValueError:
+        except (ValueError, RecursionError):  # not JSON (or absurdly nested): a string
             value = text
         *path, last = key.strip().split(".")
         node = out

@@ -19,6 +19,8 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from tpmvs._lock import locks_folder
+from tpmvs._provenance import environment
 from tpmvs.data.types import Scene
 from tpmvs.errors import InputError, TpmvsError
 from tpmvs.fields import SDFField, make_field
@@ -202,6 +204,7 @@ class Run:
         return logs
 
 
+@locks_folder("out_dir")
 def reconstruct(
     scene: Scene,
     out_dir: Path | str,
@@ -239,6 +242,7 @@ def reconstruct(
     resolved = {
         **config.to_dict(),
         "resolved_device": str(device),
+        "environment": environment(device, config.seed),
         "resolved_cpu_threads": threads,
         "steps_per_epoch": run.steps_per_epoch,
         "total_steps": run.total_steps,
