@@ -39,9 +39,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--steps-per-epoch", type=int, default=None, help="override steps per epoch")
     p.add_argument("--pixels", type=int, default=None, help="override pixels per step")
     p.add_argument("--seed", type=int, default=0, help="seed of scenes and training (0)")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads (torch default)")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch CPU threads (default: the cores not busy at the start)",
+    )
     p.add_argument("--resume", action="store_true", help="reuse scenes and finished runs in OUT")
     p.add_argument("--no-figure", action="store_true", help="skip OUT/figure.png")
+    p.add_argument("--device", default=None, help="cpu | cuda (a Ray task then asks for 1 GPU)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar over cells")
+    from tpmvs.cli.batch import add_executor_options
+
+    add_executor_options(p, resume=False)
     p.set_defaults(func=run)
 
 
@@ -66,6 +76,11 @@ def run(args: argparse.Namespace) -> int:
             if v < 1:
                 raise InputError(f"--{name.replace('_', '-')}", f"must be at least 1, got {v}")
             overrides[key] = v
+    if args.threads is not None:
+        overrides["cpu_threads"] = args.threads
+    if args.device is not None:
+        overrides["device"] = args.device
+    cuda = (args.device or "").startswith("cuda")
     rows = run_benchmark(
         [s for s in args.objects.split(",") if s],
         [s for s in args.methods.split(",") if s],
@@ -75,10 +90,16 @@ def run(args: argparse.Namespace) -> int:
         overrides=overrides,
         resume=args.resume,
         figure=not args.no_figure,
-    )
+        executor=args.executor,
+        retries=args.retries,
+        progress=not args.no_progress,
+        executor_options={"address": args.address, "workers": args.workers,
+                          "cpus_per_cell": args.cpus_per_cell, "gpus_per_cell": int(cuda)},
+    )  # fmt: skip
     print((args.out / "table.md").read_text())
+    failed = sum(r["status"] != "done" for r in rows)
     print(
-        f"wrote {args.out / 'results.csv'} ({len(rows)} rows), table.md"
+        f"wrote {args.out / 'results.csv'} ({len(rows)} rows, {failed} failed), table.md"
         + ("" if args.no_figure else ", figure.png")
     )
-    return 0
+    return 0 if failed == 0 else 1

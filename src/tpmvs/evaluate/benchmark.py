@@ -11,7 +11,6 @@ Writes ``OUT/results.csv``, ``OUT/table.md``, ``OUT/figure.png`` and
 
 from __future__ import annotations
 
-import copy
 import csv
 import io
 import time
@@ -20,7 +19,6 @@ from pathlib import Path
 from typing import Any
 
 from tpmvs._atomic import atomic_write_text
-from tpmvs._lock import locks_folder
 from tpmvs.errors import InputError
 from tpmvs.evaluate.report import write_json
 
@@ -224,7 +222,34 @@ def _row(obj: BenchObject, method: str, cfg: Any, m: dict[str, Any], train_s: fl
     }
 
 
-@locks_folder("out")
+def _cell(obj: BenchObject, method: str, bp: BenchPreset, seed: int, overrides: dict, out: Path):
+    """The grid cell of one (object, method): run folder ``OUT/runs/<object>/<method>``."""
+    from tpmvs.executor import Cell
+
+    cfg = train_config(bp, method, seed, overrides)
+    return Cell(f"{obj.name}/{method}", str((out / "scenes" / obj.name).resolve()),
+                str((out / "runs" / obj.name / method).resolve()), cfg.to_dict(),
+                {"object": obj.name, "method": method}, eval_points=bp.eval_points,
+                eval_seed=seed)  # fmt: skip
+
+
+def _record_row(obj: BenchObject, method: str, cfg: Any, rec: dict, run_dir: Path) -> dict:
+    """The table row of a cell: its metrics when done, NaN and the error when not."""
+    from tpmvs._safe_json import read_json
+
+    nan = float("nan")
+    if rec["status"] == "done":
+        m = read_json(run_dir / "metrics.json")
+        train_s = float(m.get("train_s", rec.get("train_s", nan)))
+    else:
+        m, train_s = {"alignment": {"rotation_deg": nan}, "seconds": nan}, nan
+    row = _row(obj, method, cfg, m, train_s)
+    for k, v in row.items():
+        row[k] = nan if v is None else v
+    return {**row, "status": rec["status"], "attempts": rec.get("attempt"),
+            "error": rec.get("error") or ""}  # fmt: skip
+
+
 def run_benchmark(
     objects: list[str],
     methods: list[str],
@@ -236,6 +261,10 @@ def run_benchmark(
     resume: bool = False,
     figure: bool = True,
     log: Any = print,
+    executor: str = "local",
+    retries: int = 1,
+    progress: bool = False,
+    executor_options: dict[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
     """Simulate, reconstruct and evaluate every object with every method.
 
@@ -249,16 +278,22 @@ def run_benchmark(
             ``{"epochs": 5}``).
         sim_overrides: :class:`~tpmvs.simulate.SimConfig` fields changed for all
             scenes (e.g. ``{"netd_K": 0.0}``).
-        resume: reuse scenes and finished runs (``metrics.json``) found in ``out``.
+        resume: reuse scenes and finished runs (``cell.json`` done) found in ``out``.
         figure: draw ``OUT/figure.png``.
         log: called with one progress line per step.
+        executor: ``local`` or ``ray`` (:func:`tpmvs.executor.run_grid`); every
+            (object, method) cell is one task, scenes are simulated here first.
+        retries: extra attempts of a failing cell; after them it is a row with
+            ``status`` ``failed`` and its one-line ``error`` (the grid goes on).
+        progress: show the bar over cells.
+        executor_options: more :func:`~tpmvs.executor.run_grid` arguments
+            (``address``, ``workers``, ``cpus_per_cell``, ``gpus_per_cell``).
 
     Returns:
         One row per (object, method), as written to ``results.csv``.
     """
     from tpmvs.evaluate.figure import comparison_figure, results_table
-    from tpmvs.evaluate.run import evaluate_run
-    from tpmvs.recon.trainer import reconstruct
+    from tpmvs.executor import run_grid
 
     if preset not in BENCH_PRESETS:
         raise InputError(
@@ -272,40 +307,27 @@ def run_benchmark(
         raise InputError("objects", "give at least one object")
     bp, out = BENCH_PRESETS[preset], Path(out)
     overrides = dict(overrides or {})
-    rows, scenes = [], {}
+    scenes, cells = {}, []
     for obj in objs:
         t0 = time.perf_counter()
         scene = _simulate(obj, out / "scenes" / obj.name, bp, seed, resume, sim_overrides or {})
         scenes[obj.name] = scene
         log(f"[{obj.name}] scene ({obj.material}) in {time.perf_counter() - t0:.0f} s")
-        for method in methods:
-            cfg = train_config(bp, method, seed, overrides)
-            run_dir = out / "runs" / obj.name / method
-            metrics_path = run_dir / "metrics.json"
-            t0 = time.perf_counter()
-            if resume and metrics_path.is_file():
-                from tpmvs._safe_json import read_json
-
-                m = read_json(metrics_path)
-                train_s = float(m.get("train_s", float("nan")))
-            else:
-                reconstruct(scene, run_dir, copy.deepcopy(cfg))
-                train_s = time.perf_counter() - t0
-                m = evaluate_run(
-                    run_dir,
-                    scene,
-                    n_points=bp.eval_points,
-                    seed=seed,
-                    error_maps=False,
-                    progress=False,
-                )
-                write_json(metrics_path, {**m, "train_s": train_s})
-            rows.append(_row(obj, method, cfg, m, train_s))
-            r = rows[-1]
-            log(
-                f"[{obj.name}] {method}: chamfer {r['chamfer']:.4g} m, normal MAE "
-                f"{r['normal_mae_deg']:.2f} deg, F {r['fscore']:.3f}, train {train_s:.0f} s"
-            )
+        cells += [_cell(obj, method, bp, seed, overrides, out) for method in methods]
+    records = run_grid(cells, executor, resume=resume, retries=retries, log=log,
+                       progress=progress, **(executor_options or {}))  # fmt: skip
+    rows, by_name = [], {o.name: o for o in objs}
+    for cell, rec in zip(cells, records):
+        obj, method = by_name[cell.labels["object"]], cell.labels["method"]
+        rows.append(_record_row(obj, method, train_config(bp, method, seed, overrides), rec,
+                                Path(cell.run_dir)))  # fmt: skip
+        r = rows[-1]
+        if r["status"] == "done":
+            log(f"[{obj.name}] {method}: chamfer {r['chamfer']:.4g} m, normal MAE "
+                f"{r['normal_mae_deg']:.2f} deg, F {r['fscore']:.3f}, "
+                f"train {r['train_s']:.0f} s")  # fmt: skip
+        else:
+            log(f"[{obj.name}] {method}: {r['status']}: {r['error']}")
     _write_csv(out / "results.csv", rows)
     _write_text(out / "table.md", results_table(rows))
     write_json(
@@ -322,7 +344,8 @@ def run_benchmark(
         },
     )
     if figure:
-        comparison_figure(rows, scenes, out, out / "figure.png")
+        done = [r for r in rows if r["status"] == "done"]
+        comparison_figure(done, scenes, out, out / "figure.png")
     return rows
 
 
