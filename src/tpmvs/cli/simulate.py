@@ -6,7 +6,15 @@ import argparse
 from pathlib import Path
 
 from tpmvs.errors import InputError, SceneError
-from tpmvs.simulate.config import Sensor, SimConfig, hot_neighbour, hot_point_source
+from tpmvs.simulate.config import (
+    NAMED_ETAS,
+    Sensor,
+    SimConfig,
+    camera_body,
+    hot_neighbour,
+    hot_point_source,
+    operator,
+)
 from tpmvs.simulate.objects import BUILTINS
 
 DEFAULTS = SimConfig()
@@ -95,10 +103,53 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     g.add_argument(
         "--eta",
-        type=float,
+        type=parse_eta,
         nargs="+",
         default=[1.5],
-        help="LWIR refractive index: one value, or one per part (tumbler: body lid); default 1.5",
+        help="LWIR refractive index: one value, or one per part (tumbler: body lid); a number "
+        "> 1 (a dielectric), a complex n+kj for a metal (e.g. 31.3+104.1j) or the name "
+        "'aluminium' (default 1.5)",
+    )
+    g.add_argument(
+        "--depolarization",
+        type=float,
+        nargs="+",
+        default=[0.0],
+        metavar="D",
+        help="rough surface: fraction in [0, 1] of the linear polarization it loses, one value "
+        "or one per part (0: smooth, the default; 1: no polarization at all)",
+    )
+    g.add_argument(
+        "--gradient",
+        type=float,
+        nargs=2,
+        metavar=("T_BOTTOM", "T_TOP"),
+        default=None,
+        help="object temperature varying with height, K: T_BOTTOM at its base, T_TOP at its "
+        "top (linear unless --heated-base); replaces --t-object on the surface",
+    )
+    g.add_argument(
+        "--heated-base",
+        type=float,
+        default=None,
+        metavar="DECAY",
+        help="with --gradient: the profile of an object standing on a heater, the temperature "
+        "falling exponentially from the base over DECAY (a fraction of the height, e.g. 0.3)",
+    )
+    g.add_argument(
+        "--hot-spot",
+        type=float,
+        default=None,
+        metavar="T_PEAK",
+        help="a hot spot of T_PEAK K on the object (the rest at --t-object), centred on the "
+        "side the first camera sees, at mid-height",
+    )
+    g.add_argument(
+        "--hot-spot-radius",
+        type=float,
+        default=None,
+        metavar="R",
+        help="radius of --hot-spot, metres (default: a quarter of --size)",
     )
     g.add_argument(
         "--hot-point",
@@ -109,6 +160,26 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--hot-neighbour",
         action="store_true",
         help="add a 333 K sphere beside the object, reflected by it and seen (not masked)",
+    )
+    g.add_argument(
+        "--operator",
+        type=float,
+        nargs="?",
+        const=operator().t_K,
+        default=None,
+        metavar="T",
+        help="add the person at the camera (a 0.3 m body at T K, default %(const)s, behind "
+        "and to the right of the camera, moving with it), reflected by the object",
+    )
+    g.add_argument(
+        "--camera-body",
+        type=float,
+        nargs="?",
+        const=camera_body().t_K,
+        default=None,
+        metavar="T",
+        help="add the camera's own warm housing (T K, default %(const)s) just behind the lens, "
+        "reflected by the surfaces facing the camera",
     )
     g = p.add_argument_group("camera and noise")
     g.add_argument(
@@ -202,6 +273,41 @@ def _check_out(out: Path, force: bool) -> None:
         )
 
 
+def parse_eta(text: str) -> float | complex:
+    """``--eta`` value: a number, a complex ``n+kj`` or a material name (``aluminium``)."""
+    if text.lower() in NAMED_ETAS:
+        return NAMED_ETAS[text.lower()]
+    try:
+        value = complex(text.replace(" ", "").replace("i", "j"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a refractive index: give a number (1.5), a complex n+kj "
+            f"(31.3+104.1j) or one of {', '.join(sorted(NAMED_ETAS))}"
+        ) from None
+    return value if value.imag != 0 else value.real
+
+
+def _temperature_field(args: argparse.Namespace):
+    """``SimConfig.temperature`` of ``--gradient``/``--heated-base``/``--hot-spot``."""
+    from tpmvs.simulate.temperature import TemperatureField
+
+    if args.gradient is not None and args.hot_spot is not None:
+        raise InputError("--hot-spot", "cannot be combined with --gradient (choose one)")
+    if args.heated_base is not None and args.gradient is None:
+        raise InputError("--heated-base", "shapes a gradient: add --gradient T_BOTTOM T_TOP")
+    if args.hot_spot_radius is not None and args.hot_spot is None:
+        raise InputError("--hot-spot-radius", "sizes a hot spot: add --hot-spot T_PEAK")
+    if args.gradient is not None:
+        bottom, top = args.gradient
+        if args.heated_base is None:
+            return TemperatureField("gradient", t_bottom_K=bottom, t_top_K=top)
+        return TemperatureField("gradient", bottom, top, "heated_base", args.heated_base)
+    if args.hot_spot is not None:
+        radius = args.hot_spot_radius
+        return TemperatureField("hot_spot", t_peak_K=args.hot_spot, radius_m=radius)
+    return None
+
+
 def config_from_args(args: argparse.Namespace) -> SimConfig:
     """The :class:`SimConfig` that the options describe."""
     sensor = Sensor()
@@ -218,6 +324,11 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         hot.append(hot_point_source(args.size))
     if args.hot_neighbour:
         hot.append(hot_neighbour(args.size))
+    if args.operator is not None:
+        hot.append(operator(args.operator))
+    if args.camera_body is not None:
+        hot.append(camera_body(args.camera_body))
+    depol = args.depolarization
     return SimConfig(
         n_views=args.views,
         elevation_deg=args.elevation,
@@ -227,6 +338,8 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         t_object_K=args.t_object,
         t_env_K=args.t_env,
         eta=args.eta[0] if len(args.eta) == 1 else tuple(args.eta),
+        depolarization=depol[0] if len(depol) == 1 else tuple(depol),
+        temperature=_temperature_field(args),
         hot_sources=tuple(hot),
         extinction_ratio=args.extinction,
         netd_K=args.netd,
