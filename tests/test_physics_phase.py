@@ -93,11 +93,16 @@ def test_worked_example_of_the_conventions_page():
     for (T, T_in), (s0, s1) in rows.items():
         s = opaque_body_stokes_incident(th, 1.5, T, B(T_in))
         assert s[0] == pytest.approx(s0, abs=1e-3) and s[1] == pytest.approx(s1, abs=1e-3)
+        if T_in == ROOM:  # the room rows are opaque_body_stokes itself
+            np.testing.assert_allclose(physics.opaque_body_stokes(th, 1.5, T, ROOM), s)
+    assert polarized_radiance(th, 1.5, 333.15, B(333.15)) == pytest.approx(0, abs=1e-12)
     # aluminium at 10 µm: normal emissivity from the textbook metal reflectance
     n, k = AL.real, AL.imag
     r0 = ((n - 1) ** 2 + k**2) / ((n + 1) ** 2 + k**2)
     assert physics.fresnel_rs(0.0, AL) == pytest.approx(r0, rel=1e-12)
     assert 1 - r0 == pytest.approx(0.01054, abs=1e-5)
+    assert physics.fresnel_rs(th, AL) == pytest.approx(0.99472, abs=1e-5)
+    assert physics.fresnel_rp(th, AL) == pytest.approx(0.97904, abs=1e-5)
     s = opaque_body_stokes_incident(th, AL, 318.15, B(ROOM))
     assert s[1] == pytest.approx(0.154, abs=1e-3) and s[1] / s[0] == pytest.approx(
         0.00296, abs=1e-5
