@@ -169,3 +169,15 @@ def test_reader_names_a_bad_vertex_file(tmp_path, sphere):
     np.save(tmp_path / "b" / "gt" / "vertex_temperature_K.npy", np.zeros(7))
     with pytest.raises(SceneError, match=r"vertex_temperature_K\.npy"):
         load_scene(tmp_path / "b")
+
+
+def test_render_thermal_resolves_the_field_against_its_mesh(sphere):
+    from tpmvs.simulate import thermal_cameras
+    from tpmvs.simulate.scene import render_thermal
+
+    field = TemperatureField("gradient", t_bottom_K=300.0, t_top_K=300.0)
+    cfg = dataclasses.replace(BASE, temperature=field)
+    cams = thermal_cameras(sphere, cfg)
+    a = render_thermal(sphere, cams, cfg, progress=False)["stokes"]
+    b = render_thermal(sphere, cams, dataclasses.replace(BASE, t_object_K=300.0), False)["stokes"]
+    np.testing.assert_allclose(a, b, rtol=1e-6)  # a flat gradient is a uniform object

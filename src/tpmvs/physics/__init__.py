@@ -26,6 +26,7 @@ from tpmvs.physics.mueller import (
     rotator,
     transmission_mueller,
 )
+from tpmvs.physics.phase import opaque_body_stokes_incident, polarized_radiance, predicted_aolp
 from tpmvs.physics.planck import LWIR_BAND, band_radiance, band_radiance_dT, planck_radiance
 
 __all__ = [
@@ -44,7 +45,10 @@ __all__ = [
     "fresnel_tp",
     "fresnel_ts",
     "opaque_body_stokes",
+    "opaque_body_stokes_incident",
     "planck_radiance",
+    "polarized_radiance",
+    "predicted_aolp",
     "reflection_mueller",
     "rotate_stokes",
     "rotator",

@@ -145,6 +145,8 @@ def render_thermal(
         and the arrays are the demosaiced ones (:mod:`tpmvs.simulate.mosaic`).
     """
     _check_parts(mesh, config)
+    if config.temperature is not None:  # geometry left as None comes from the mesh
+        config = dataclasses.replace(config, temperature=config.temperature.for_mesh(mesh))
     caster = MeshCaster(mesh)
     axis = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
     views = []
