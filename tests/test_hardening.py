@@ -114,7 +114,7 @@ def test_crafted_checkpoint_is_refused_by_resume_and_runs_no_code(
     args = ["reconstruct", str(scene_dir), str(out), "--config", str(tiny_json), "--resume"]
     assert main([*args, "--no-progress"]) == 1
     line = _one_error_line(capsys.readouterr().err, "reconstruct", str(ckpt), "refused")
-    assert "GLOBAL" in line  # names what the file asked for (builtins.open)
+    assert "it asks for io.open" in line  # names what the file asked for
     assert not marker.exists()
     assert not (out / "mesh.ply").exists()
 
@@ -331,7 +331,7 @@ def test_thousands_of_huge_views_are_refused_before_reading(scene_dir, tmp_path,
     with pytest.raises(SceneError, match=r"5000 views 8000x6000\) would need about .* GiB"):
         load_scene(root)
     monkeypatch.setenv("TPMVS_MAX_MEMORY_GB", "1e-6")  # the bound is overridable
-    with pytest.raises(SceneError, match=r"limit of 0.0 GiB \(\$TPMVS_MAX_MEMORY_GB\)"):
+    with pytest.raises(SceneError, match=r"limit of 0.0 MiB \(\$TPMVS_MAX_MEMORY_GB\)"):
         load_scene(scene_dir)
     monkeypatch.setenv("TPMVS_MAX_MEMORY_GB", "64")
     assert load_scene(scene_dir).thermal.n_views == 4

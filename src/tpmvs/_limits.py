@@ -73,9 +73,13 @@ def check_memory(where: str | os.PathLike, nbytes: float, what: str) -> None:
     if nbytes > limit:
         raise SceneError(
             where,
-            f"{what} would need about {nbytes / 2**30:.1f} GiB of memory, more than the "
-            f"limit of {limit / 2**30:.1f} GiB ({source})",
+            f"{what} would need about {_size(nbytes)} of memory, more than the "
+            f"limit of {_size(limit)} ({source})",
         )
+
+
+def _size(nbytes: float) -> str:
+    return f"{nbytes / 2**30:.1f} GiB" if nbytes >= 2**30 else f"{nbytes / 2**20:.1f} MiB"
 
 
 def image_header_shape(path: str | os.PathLike) -> tuple[int, int] | None:
@@ -110,9 +114,7 @@ def image_header_shape(path: str | os.PathLike) -> tuple[int, int] | None:
     return (int(shape[0]), int(shape[1])) if len(shape) >= 2 else None
 
 
-def check_image_header(
-    path: str | os.PathLike, expected_hw: tuple[int, int] | None = None
-) -> None:
+def check_image_header(path: str | os.PathLike, expected_hw: tuple[int, int] | None = None) -> None:
     """Refuse an image whose header declares over 4x the pixels of ``expected_hw``
     (``(H, W)``), or, where none is expected, more than ``TPMVS_MAX_IMAGE_PIXELS``.
     (Smaller mismatches are decoded and reported by the readers' size checks.)

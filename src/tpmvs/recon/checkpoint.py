@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import io
 import pickle
+import re
 from pathlib import Path
 from typing import Any
 
@@ -91,12 +92,13 @@ def load_checkpoint(path: Path, device: torch.device) -> dict[str, Any]:
 
 
 def _first_line(e: BaseException) -> str:
-    """The informative line of torch's multi-line unpickling message."""
-    lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
-    for ln in lines:
-        if "Unsupported" in ln or "global" in ln.lower():
-            return ln.rstrip(".")[:300]
-    return (lines[0] if lines else type(e).__name__)[:300]
+    """The informative part of torch's multi-line message: the object a restricted
+    load refused (``GLOBAL io.open``), else the first sentence."""
+    text = " ".join(str(e).split())
+    m = re.search(r"GLOBAL ([\w.]+)", text)
+    if m:
+        return f"it asks for {m.group(1)}"
+    return (text.split(". ")[0] or type(e).__name__)[:200]
 
 
 class Snapshot:
