@@ -254,3 +254,14 @@ def test_cli_names_an_unreadable_eta(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["simulate", "sphere", str(tmp_path / "x"), "--eta", "glassy"])
     assert "glassy" in capsys.readouterr().err
+
+
+def test_bad_hot_sources_are_refused_by_name():
+    from tpmvs.errors import InputError
+
+    with pytest.raises(InputError, match="camera_frame"):
+        HotSource((0.0, 0.0, -0.3), 0.2, 310.0, drawn=True, camera_frame=True)
+    with pytest.raises(InputError, match="radius_m"):
+        HotSource((0.0, 0.0, 1.0), 0.0, 310.0)
+    with pytest.raises(InputError, match="t_K"):
+        HotSource((0.0, 0.0, 1.0), 0.1, float("nan"))

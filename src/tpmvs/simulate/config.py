@@ -76,7 +76,19 @@ class HotSource:
     camera_frame: bool = False
     """``center_m`` is in each view's camera frame (OpenCV: x right, y down, z forward,
     metres): it moves with the camera, like the camera's own body or the operator
-    standing behind it. Such sources should not be ``drawn`` (they are behind the lens)."""
+    standing behind it. Such sources are never ``drawn`` (they are behind the lens)."""
+
+    def __post_init__(self) -> None:
+        if not self.radius_m > 0:
+            raise InputError("hot_source.radius_m", f"must be > 0 m, got {self.radius_m!r}")
+        if not self.t_K > 0:
+            raise InputError("hot_source.t_K", f"must be a temperature > 0 K, got {self.t_K!r}")
+        if self.camera_frame and (self.drawn or self.with_camera):
+            raise InputError(
+                "hot_source.camera_frame",
+                "a source in the camera's frame is behind the lens: it cannot be drawn, and "
+                "with_camera (the lab frame) does not apply",
+            )
 
 
 def hot_point_source(size_m: float, t_K: float = 373.15) -> HotSource:
