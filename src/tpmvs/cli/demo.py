@@ -52,6 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from tpmvs._lock import folder_lock
+
+    with folder_lock(args.out):  # a second demo into the same folder is refused
+        return _demo(args)
+
+
+def _demo(args: argparse.Namespace) -> int:
     from tpmvs.data.io import load_scene
     from tpmvs.evaluate import evaluate_run
     from tpmvs.evaluate.summary import write_report
