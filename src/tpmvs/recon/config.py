@@ -89,6 +89,16 @@ class TrainConfig:
     """``none`` or ``reliability`` (``tpmvs.recon.reliability.aolp_reliability`` weights)."""
     reliability_noise: float | None = None
     """Noise level handed to ``aolp_reliability`` (s0 units); None: its default."""
+    phase: str = "emission"
+    """Emission- or reflection-dominated AoLP (``tpmvs.recon.phase``): ``emission``
+    (AoLP = φ everywhere, the paper), ``scene`` (one phase per scene from the object's
+    s0 against the background's), ``pixel`` (per pixel from the same test) or ``latent``
+    (``pixel`` as a prior, then per observation the phase the current normal fits)."""
+    phase_margin: float = 0.05
+    """``latent``: how much better (squared sine) the other phase must fit to be taken."""
+    phase_latent_start: float = 0.25
+    """``latent``: share of the training run on the ``pixel`` prior alone before the
+    per-observation choice starts (the first normals are the initial sphere's)."""
     trace: TraceConfig = dataclasses.field(default_factory=TraceConfig)
     """Sphere tracer of the camera rays."""
     vis: VisibilityConfig = dataclasses.field(default_factory=VisibilityConfig)

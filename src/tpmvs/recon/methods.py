@@ -96,16 +96,35 @@ class Method:
 
 
 class TSCMethod(Method):
-    """The paper's data term: TSC on the thermal AoLP (AoLP = φ, no ambiguity)."""
+    """The paper's data term: TSC on the thermal AoLP (AoLP = φ, no ambiguity).
+
+    With ``config.phase`` other than ``emission`` the AoLP is turned by π/2 where
+    the observation is reflection-dominated (``tpmvs.recon.phase``); ``report``
+    holds what the images say about the phase and the contrast with the room.
+    """
 
     name = "tpmvs"
     needs_visibility = True
 
     def prepare(self, modality, views: ViewSet, config) -> None:
+        from tpmvs.recon import phase as ph
+
         super().prepare(modality, views, config)
         if modality.aolp is None:
             raise InputError("modality", f"{modality.name!r} has no AoLP maps")
-        self.aolp = torch.as_tensor(modality.aolp, device=views.K.device, dtype=views.K.dtype)
+        self.phase_mode = ph.check_mode(config.phase)
+        self.phase_margin = float(config.phase_margin)
+        self.phase_latent_start = float(config.phase_latent_start)
+        self.progress, self.flip_share = 0.0, None
+        if self.phase_mode != "emission" and modality.stokes is None:
+            raise InputError(
+                "phase", f"phase={self.phase_mode!r} needs Stokes images; use phase=emission"
+            )
+        aolp = modality.aolp
+        if self.phase_mode != "emission":
+            signs = ph.phase_signs(modality.stokes, modality.masks, self.phase_mode)
+            aolp = ph.flip_aolp(aolp, signs)
+        self.aolp = torch.as_tensor(aolp, device=views.K.device, dtype=views.K.dtype)
         m = views.masks.to(self.aolp.dtype)
         # AoLP is an axis (mod π): interpolate the doubled-angle vector, in-mask only
         self.doubled = torch.stack(
@@ -118,6 +137,40 @@ class TSCMethod(Method):
             raise InputError(
                 "tsc_weighting", f"use 'none' or 'reliability', got {config.tsc_weighting!r}"
             )
+        self.report = self._phase_report(modality, views, config)
+
+    def _phase_report(self, modality, views: ViewSet, config) -> dict | None:
+        """:func:`tpmvs.recon.phase.phase_report` of a thermal modality with Stokes images,
+        plus the warning for a cold object fitted with ``phase=emission``."""
+        from tpmvs.recon import phase as ph
+
+        if modality.name != "thermal" or modality.stokes is None:
+            return None
+        weights, noise_s0 = self.weights, None
+        if modality.images is not None and modality.angles_rad is not None:
+            from tpmvs.recon import reliability as rel
+
+            try:
+                sigma_i = rel.estimate_image_noise(
+                    modality.images, modality.angles_rad, modality.masks
+                )
+                noise_s0 = rel.stokes_noise_std(sigma_i, modality.angles_rad)[0]
+            except InputError:  # fewer than 4 angles, empty masks: no noise estimate
+                noise_s0 = None
+        if weights is None:
+            try:
+                weights = reliability_maps(modality, views, config.reliability_noise)
+            except InputError:
+                weights = None
+        w = None if weights is None else weights.detach().cpu().numpy()
+        report = ph.phase_report(modality.stokes, modality.masks, w, noise_s0)
+        report["phase"] = self.phase_mode
+        report["cold_warning"] = ph.cold_warning(report, self.phase_mode)
+        return report
+
+    def set_progress(self, fraction: float) -> None:
+        """Share of the training done (the trainer calls it every step)."""
+        self.progress = float(fraction)
 
     def observed_aolp(self, surface: Surface) -> torch.Tensor:
         """``(M, V)`` AoLP at the projection of every surface point in every view.
@@ -133,10 +186,18 @@ class TSCMethod(Method):
 
     def loss(self, batch: PixelBatch, surface: Surface) -> dict[str, torch.Tensor]:
         phi = self.observed_aolp(surface)
-        tangents = projected_tangents(phi, self.views.R)
         w = None
         if self.weights is not None:
             w = self.views.lookup(self.weights, surface.projection.flat)
+        if self.phase_mode == "latent" and self.progress >= self.phase_latent_start:
+            from tpmvs.recon.phase import latent_tsc_loss
+
+            tsc, share = latent_tsc_loss(
+                surface.normals, phi, self.views.R, surface.vis, w, self.phase_margin
+            )
+            self.flip_share = float(share)
+            return {"tsc": tsc}
+        tangents = projected_tangents(phi, self.views.R)
         return {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
 
 

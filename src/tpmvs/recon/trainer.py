@@ -186,6 +186,8 @@ class Run:
             g["lr"] = self.lr_at(self.step)
         if hasattr(self.field, "set_step"):  # coarse-to-fine fields (tpmvs.fields.grid)
             self.field.set_step(self.step)
+        if hasattr(self.method, "set_progress"):  # phase=latent starts part-way
+            self.method.set_progress(self.step / max(self.total_steps, 1))
         if self.depth_vis is not None:
             self.depth_vis.maybe_refresh(self.field, self.step)
         self.optim.zero_grad(set_to_none=True)
@@ -247,6 +249,12 @@ def reconstruct(
         "steps_per_epoch": run.steps_per_epoch,
         "total_steps": run.total_steps,
     }
+    report = getattr(run.method, "report", None)
+    if report is not None:  # tpmvs.recon.phase: contrast with the room, phase
+        resolved["phase_report"] = report
+        for key in ("warning", "cold_warning"):
+            if report.get(key):
+                print(report[key], file=sys.stderr)
     atomic_write_bytes(out / "config.json", json.dumps(resolved, indent=2).encode())
     writer = _tensorboard(out) if config.tensorboard else None
     history, rollbacks = [], 0
@@ -283,6 +291,8 @@ def reconstruct(
             if run.step % config.log_every == 0 or run.step == run.total_steps:
                 logs["step"] = run.step
                 logs["train_s"] = clock()
+                if getattr(run.method, "flip_share", None) is not None:
+                    logs["phase_flip"] = run.method.flip_share  # phase=latent
                 history.append(logs)
                 bar.set_postfix(
                     {k: f"{logs[k]:.3g}" for k in ("tsc", "silhouette", "eikonal") if k in logs}
