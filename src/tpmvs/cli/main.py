@@ -21,6 +21,7 @@ COMMANDS = (
     "validate",
     "reconstruct",
     "evaluate",
+    "thermography",
     "benchmark",
     "batch",
     "polarimetry",

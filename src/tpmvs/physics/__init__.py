@@ -27,13 +27,20 @@ from tpmvs.physics.mueller import (
     transmission_mueller,
 )
 from tpmvs.physics.phase import opaque_body_stokes_incident, polarized_radiance, predicted_aolp
-from tpmvs.physics.planck import LWIR_BAND, band_radiance, band_radiance_dT, planck_radiance
+from tpmvs.physics.planck import (
+    LWIR_BAND,
+    band_radiance,
+    band_radiance_dT,
+    band_temperature,
+    planck_radiance,
+)
 
 __all__ = [
     "LWIR_BAND",
     "FresnelAmplitudes",
     "band_radiance",
     "band_radiance_dT",
+    "band_temperature",
     "brewster_angle",
     "depolarizer",
     "emission_dolp",

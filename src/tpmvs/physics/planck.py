@@ -104,3 +104,38 @@ def band_radiance_dT(T_K: Any, lam1_m: float = LWIR_BAND[0], lam2_m: float = LWI
     L = band_radiance(T, lam1_m, lam2_m)
     edge = x_hi**4 / xp.expm1(x_hi) - x_lo**4 / xp.expm1(x_lo)
     return 4.0 * L / T - A_X * T**3 * edge
+
+
+def band_temperature(
+    L: Any, lam1_m: float = LWIR_BAND[0], lam2_m: float = LWIR_BAND[1], iters: int = 40
+) -> Any:
+    """Inverse of :func:`band_radiance`: the black-body temperature of a band radiance.
+
+    Newton's method on ``log L(T)`` in ``log T`` (``L`` is steep and convex in
+    ``T``; in logs the iteration converges from a room-temperature start within
+    a few steps for 1–10⁴ K), with :func:`band_radiance_dT` as the derivative.
+
+    Args:
+        L: band radiance ``(...)`` in W·m⁻²·sr⁻¹, > 0.
+        lam1_m: lower band edge in metres.
+        lam2_m: upper band edge in metres.
+        iters: Newton iterations (stops early once every step is below 1e-13).
+
+    Returns:
+        ``(...)`` temperature in kelvin; NumPy in → NumPy out, torch in → torch out.
+    """
+    (L,) = coerce(L)
+    check_positive("L", L, " W m^-2 sr^-1")
+    xp = namespace(L)
+    logL = xp.log(L)
+    logT = xp.full_like(L, float(np.log(300.0)))
+    for _ in range(iters):
+        T = xp.exp(logT)
+        Lt = band_radiance(T, lam1_m, lam2_m)
+        slope = band_radiance_dT(T, lam1_m, lam2_m) * T / xp.clip(Lt, 1e-300, None)  # dlogL/dlogT
+        step = (xp.log(xp.clip(Lt, 1e-300, None)) - logL) / slope
+        step = xp.clip(step, -1.0, 1.0)
+        logT = logT - step
+        if float(abs(step).max()) < 1e-13:
+            break
+    return xp.exp(logT)

@@ -1,0 +1,140 @@
+"""From a mesh and a scene to per-vertex temperature and η, and the output folder.
+
+Reads only what a real capture has: the thermal images (their Stokes), masks,
+cameras, the mesh, the radiometric map (docs/scene-format.md) and the
+environment from background pixels — never ``scene.json["simulation"]`` nor
+``gt/`` (those are for :mod:`tpmvs.evaluate.thermography`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import trimesh
+
+from tpmvs.data.types import Scene
+from tpmvs.errors import SceneError
+from tpmvs.recon.reliability import estimate_image_noise, stokes_noise_std
+from tpmvs.thermography.estimate import (
+    ThermographyConfig,
+    ThermographyResult,
+    estimate_temperature_eta,
+)
+from tpmvs.thermography.observe import observe
+from tpmvs.thermography.radiometry import (
+    Radiometry,
+    environment_radiance,
+    radiance_stokes,
+    scene_radiometry,
+)
+
+
+def image_noise(scene: Scene, rad: Radiometry, s0: np.ndarray) -> tuple[float, float, str]:
+    """Noise of s0 and of s1/s2 in radiance, and how it was found.
+
+    With ≥ 4 polarizer angles: the misfit of the Stokes model over the object
+    pixels of up to 6 views (:func:`tpmvs.recon.reliability.estimate_image_noise`).
+    Otherwise the spread of the background's s0 (uniform environment).
+    """
+    m = scene.thermal
+    if m.images is not None and m.angles_rad is not None and len(m.angles_rad) >= 4:
+        pick = np.linspace(0, m.n_views - 1, min(6, m.n_views)).round().astype(int)
+        sigma = estimate_image_noise(m.images[pick], m.angles_rad, m.masks[pick]) * rad.gain
+        if sigma > 0:
+            s0s, s1s = stokes_noise_std(sigma, m.angles_rad)
+            return s0s, s1s, "Stokes-model misfit of the polarizer images"
+    bg = s0[~m.masks]
+    mad = float(np.median(np.abs(bg - np.median(bg)))) * 1.4826
+    sigma = max(mad, 1e-6 * float(np.median(np.abs(bg))) + 1e-12)
+    return sigma, sigma * np.sqrt(2), "background s0 spread"
+
+
+def measure(
+    mesh: trimesh.Trimesh,
+    scene: Scene,
+    config: ThermographyConfig | None = None,
+    radiometry: tuple[float, float] | None = None,
+) -> tuple[ThermographyResult, Radiometry, dict[str, Any]]:
+    """Temperature and η at every vertex of ``mesh`` (world units) from ``scene``.
+
+    Args:
+        mesh: the surface (e.g. a run's ``mesh.ply``, or ``gt/mesh.ply``).
+        scene: a loaded scene with a thermal modality holding Stokes.
+        config: estimator settings (its band is replaced by the scene's).
+        radiometry: ``(gain, offset)`` counts→radiance map given by the user.
+
+    Returns:
+        ``(result, radiometry, info)``; ``info`` holds timings and the noise source.
+    """
+    if scene.thermal is None or scene.thermal.stokes is None:
+        raise SceneError(scene.root, "thermography needs thermal Stokes images")
+    t0 = time.perf_counter()
+    rad = scene_radiometry(scene.thermal, str(Path(scene.root) / "scene.json"), radiometry)
+    cfg = replace(config or ThermographyConfig(), band_m=rad.band_m)
+    stokes = radiance_stokes(scene.thermal, rad)
+    E = environment_radiance(stokes[..., 0], scene.thermal.masks)
+    if rad.absolute and not E > 0:
+        raise SceneError(
+            scene.root,
+            f"environment radiance {E:g} is not positive: check the radiometric map (gain, offset)",
+        )
+    if not rad.absolute:
+        # uncalibrated: a placeholder scale that makes the environment a room
+        # (only η and the radiance contrast are meaningful then)
+        from tpmvs.physics import band_radiance
+
+        ref = float(band_radiance(296.15, *rad.band_m))
+        scale = ref / E if E > 0 else 1.0
+        stokes, E = stokes * scale, ref
+        rad = replace(rad, gain=scale)
+    sigma0, sigma1, noise_src = image_noise(scene, rad, stokes[..., 0])
+    t1 = time.perf_counter()
+    obs = observe(
+        mesh, scene.thermal, stokes=stokes, mirror=cfg.self_reflection, sampling=cfg.sampling
+    )
+    t2 = time.perf_counter()
+    res = estimate_temperature_eta(obs, np.asarray(mesh.faces), E, sigma0, sigma1, cfg)
+    t3 = time.perf_counter()
+    info = {
+        "noise_source": noise_src,
+        "seconds": {"load_radiometry": t1 - t0, "observe": t2 - t1, "estimate": t3 - t2},
+    }
+    return res, rad, info
+
+
+def run_thermography(
+    run_dir: str | Path,
+    scene_dir: str | Path,
+    config: ThermographyConfig | None = None,
+    mesh_path: str | Path | None = None,
+    out_dir: str | Path | None = None,
+    radiometry: tuple[float, float] | None = None,
+    renders: bool = True,
+) -> dict[str, Any]:
+    """Measure a run's mesh and write ``RUN/thermography/`` (see
+    :func:`tpmvs.thermography.outputs.write_outputs`). Returns the summary dict."""
+    from tpmvs.data.io import load_scene
+    from tpmvs.data.meshes import read_mesh
+    from tpmvs.thermography.outputs import write_outputs
+
+    run_dir = Path(run_dir)
+    mesh_file = Path(mesh_path) if mesh_path is not None else run_dir / "mesh.ply"
+    mesh = read_mesh(mesh_file)
+    scene = load_scene(scene_dir, modalities=("thermal",))
+    res, rad, info = measure(mesh, scene, config, radiometry)
+    out = Path(out_dir) if out_dir is not None else run_dir / "thermography"
+    return write_outputs(
+        out,
+        mesh,
+        scene,
+        res,
+        rad,
+        info,
+        config or ThermographyConfig(),
+        renders=renders,
+        mesh_file=mesh_file,
+    )
