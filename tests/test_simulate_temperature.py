@@ -107,11 +107,24 @@ def test_sphere_emits_at_its_local_temperature(sphere):
 
 
 def test_self_reflection_sees_the_local_temperature_of_the_hit_point():
-    """A corner: floor z = 0 and a wall x = 0 facing +x. A ray that strikes the floor at
-    45° towards −x mirrors up into the wall at the height the geometry gives; the
-    radiance it adds is B(T(that height)) − B(T_env)."""
-    v = np.array([[0, -1, 0], [1, -1, 0], [1, 1, 0], [0, 1, 0], [0, -1, 1], [0, 1, 1]], float)
-    f = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 5], [0, 5, 4]])
+    """A corner: floor z = 0 and a wall x = 0 facing +x (separate vertices: flat normals).
+    A ray that strikes the floor at 45° towards −x mirrors up into the wall at the height
+    the geometry gives, meeting it at 45°; the radiance it brings is what the wall sends
+    there, ε+(45°) B(T(z)) + R+(45°) B(T_env), with T(z) the local temperature."""
+    v = np.array(
+        [
+            [0, -1, 0],
+            [1, -1, 0],
+            [1, 1, 0],
+            [0, 1, 0],
+            [0, -1, 0],
+            [0, 1, 0],
+            [0, 1, 1],
+            [0, -1, 1],
+        ],
+        float,
+    )
+    f = np.array([[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
     mesh = trimesh.Trimesh(v, f, process=False)
     assert np.allclose(mesh.face_normals[:2], [0, 0, 1])
     assert np.allclose(mesh.face_normals[2:], [1, 0, 0])
@@ -123,9 +136,16 @@ def test_self_reflection_sees_the_local_temperature_of_the_hit_point():
     normals = np.tile([0.0, 0.0, 1.0], (3, 1))
     excess = _incident_excess(MeshCaster(mesh), points, normals, normals, dirs, cfg)
     z_wall = xs  # the mirror ray (−1, 0, 1)/√2 from (x, 0, 0) meets x = 0 at z = x
-    expected = physics.band_radiance(350.0 - 50.0 * z_wall) - physics.band_radiance(cfg.t_env_K)
+    # η 1.5 at 45°, textbook Fresnel: R_s = 0.092013, R_p = 0.008466
+    r_plus = 0.5 * (0.092013 + 0.008466)
+    env = physics.band_radiance(cfg.t_env_K)
+    expected = (1 - r_plus) * physics.band_radiance(350.0 - 50.0 * z_wall) + r_plus * env - env
     # (the simulator lifts mirror-ray origins 1e-5 of the scene size off the surface)
     np.testing.assert_allclose(excess, expected, rtol=1e-4)
+    # a metal wall mirrors the room: almost nothing comes back above the environment
+    metal = dataclasses.replace(cfg, eta=ALUMINIUM_ETA)
+    back = _incident_excess(MeshCaster(mesh), points, normals, normals, dirs, metal)
+    assert np.all(back < 0.02 * expected)
 
 
 def test_ground_truth_files_follow_the_vertices_of_gt_mesh(tmp_path):

@@ -8,8 +8,10 @@ The radiometric model per object pixel (plane-of-incidence frame, first axis = p
   :func:`tpmvs.physics.opaque_body_stokes`;
 * one specular bounce that sees something other than the environment: the mirror
   ray of the view ray is cast once; if it hits the object itself (a concavity)
-  the incident radiance is the object's blackbody radiance at the hit point's
-  temperature, if it hits a
+  the incident radiance is what the hit point sends back along it, unpolarized:
+  its emission at its own temperature and η, ``ε+(θ') B(T')``, plus its reflection
+  of the environment, ``R+(θ') B(t_env_K)`` (θ' the angle at the hit point; a metal
+  concavity therefore mirrors the room, not the object's temperature); if it hits a
   :class:`~tpmvs.simulate.config.HotSource` sphere first it is that source's.
   The difference to the environment is reflected with the Fresnel intensity
   coefficients ``(r_s, r_p)`` of unpolarized light — no multiple bounces, no
@@ -81,6 +83,24 @@ def _sphere_hit_distance(o: np.ndarray, d: np.ndarray, src: HotSource) -> np.nda
     return np.where((disc >= 0) & (t > 0), t, np.inf)
 
 
+def _seen_object_radiance(seen: Hits, dirs: np.ndarray, config: SimConfig) -> np.ndarray:
+    """``(h,)`` unpolarized radiance that the object points ``seen`` (the hits among
+    them) send back along the rays ``dirs``: ``ε+ B(T) + R+ B(t_env)`` at their own angle,
+    temperature and η (the environment term only with ``reflect_env``)."""
+    points, normals, part = seen.points[seen.hit], seen.normals[seen.hit], seen.part[seen.hit]
+    theta = np.arccos(np.clip(-np.einsum("rc,rc->r", dirs, normals), 0.0, 1.0))
+    own = physics.band_radiance(surface_temperature(points, config), *config.band_m)
+    env = physics.band_radiance(config.t_env_K, *config.band_m) if config.reflect_env else 0.0
+    out = np.zeros(len(points))
+    etas = config.etas
+    for p in np.unique(part):
+        sel = part == p
+        eta = etas[min(int(p), len(etas) - 1)]
+        r_plus = 0.5 * (physics.fresnel_rs(theta[sel], eta) + physics.fresnel_rp(theta[sel], eta))
+        out[sel] = (1.0 - r_plus) * own[sel] + r_plus * env
+    return out
+
+
 def _incident_excess(
     caster: MeshCaster,
     points: np.ndarray,
@@ -106,11 +126,10 @@ def _incident_excess(
     nearest = np.full(len(points), np.inf)
     if config.reflect_self:
         leaves = np.flatnonzero(np.einsum("rc,rc->r", mirror, face_normals) > 1e-3)
-        _, ray, loc = caster.first_hit_ids(origins[leaves], mirror[leaves])
-        ray = leaves[ray]
-        nearest[ray] = np.linalg.norm(loc - origins[ray], axis=1)
-        t_hit = surface_temperature(loc, config)
-        excess[ray] = physics.band_radiance(t_hit, *band) - env
+        seen = caster.cast(origins[leaves], mirror[leaves])
+        ray = leaves[seen.hit]
+        nearest[ray] = np.linalg.norm(seen.points[seen.hit] - origins[ray], axis=1)
+        excess[ray] = _seen_object_radiance(seen, mirror[ray], config) - env
     for src in config.hot_sources:
         t = _sphere_hit_distance(origins, mirror, src)
         closer = t < nearest
