@@ -6,8 +6,8 @@
 ``aolp``: simulates (in memory, noise-free) the object seen by the rotating polarizer
 (320×256) and by mosaic sensors (640×512 and 320×256 raw, superpixel and bilinear
 demosaicing), and prints the AoLP error against the azimuth φ of the ground-truth
-normals, near edges and in the interior. Edges: object pixels within 1.5 px of a
-320×256 pixel of the silhouette or of a normal discontinuity (neighbouring GT normals
+normals, near edges and in the interior. Edges: object pixels within 2 px (pixels of
+a 320-wide image) of the silhouette or of a normal discontinuity (neighbouring GT normals
 more than 30° apart: occluding contours inside the silhouette, creases). Only pixels
 with zenith θ > 20° count (below, φ hardly changes the signal). ``--noisy`` adds the
 same numbers for scene folders on disk (their stored, noisy images).
@@ -41,7 +41,7 @@ SETUPS = {  # name: (raw sensor W, H, mosaic, demosaic)
 
 
 def edge_band(masks: np.ndarray, normals_cam: np.ndarray, width: int) -> np.ndarray:
-    """``(N, H, W)`` bool: object pixels within 1.5 px of a 320-wide pixel of the
+    """``(N, H, W)`` bool: object pixels within 2 px (of a 320-wide image) of the
     silhouette or of a jump of more than 30° between neighbouring GT normals."""
     jump = np.zeros_like(masks)
     for axis in (1, 2):
@@ -51,7 +51,7 @@ def edge_band(masks: np.ndarray, normals_cam: np.ndarray, width: int) -> np.ndar
     seeds = (~masks) | jump
     px = width / 320.0  # distances in pixels of a 320-wide image
     dist = np.stack([ndimage.distance_transform_edt(~s) for s in seeds]) / px
-    return masks & (dist <= 1.5)
+    return masks & (dist <= 2.0)
 
 
 def aolp_errors(stokes, masks, normals_world, cameras) -> dict[str, float]:

@@ -291,3 +291,22 @@ def test_superpixel_camera_looks_through_the_block_centres():
     np.testing.assert_allclose(d_out, d_raw, atol=1e-12)
     bilinear = dataclasses.replace(config, mosaic_demosaic="bilinear")
     assert output_camera(raw, bilinear) is raw
+
+
+def test_cli_mosaic_default_gives_the_default_image_size(tmp_path):
+    from tpmvs.cli.main import main
+    from tpmvs.data import load_scene
+
+    out = tmp_path / "m"
+    assert (
+        main(["simulate", "sphere", str(out), "--thermal-mosaic", "--views", "1", "--quiet"]) == 0
+    )
+    th = load_scene(out).thermal
+    assert (th.width, th.height) == (320, 256)  # super-pixels of a 640x512 raw sensor
+    assert th.meta["mosaic"] == {
+        "layout": [[90.0, 45.0], [135.0, 0.0]],
+        "demosaic": "superpixel",
+        "raw_width": 640,
+        "raw_height": 512,
+    }
+    np.testing.assert_allclose(th.cameras[0].K[0, 0], 1250.0)  # the Boson 320's 15 mm lens
