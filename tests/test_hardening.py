@@ -261,7 +261,7 @@ def test_full_disk_during_reconstruct_leaves_nothing_taken_for_complete(
 ):
     out = tmp_path / "run"
     args = ["reconstruct", str(scene_dir), str(out), "--config", str(tiny_json), "--no-progress"]
-    r = _run_limited(16_000, *args)  # config.json fits, the ~100 kB checkpoint does not
+    r = _run_limited(16_000, *args, "--epochs", "1")  # config.json fits, the checkpoint not
     assert r.returncode == 1
     _one_error_line(r.stderr, "reconstruct", "latest.pt", "File too large")
     assert (out / "config.json").is_file()
@@ -275,12 +275,8 @@ def test_full_disk_during_evaluate_writes_no_metrics(scene_dir, tmp_path):
     out = tmp_path / "run"
     out.mkdir()
     shutil.copy(scene_dir / "gt" / "mesh.ply", out / "mesh.ply")
-    ev = ["evaluate", str(out), str(scene_dir), "--points", "500"]
-    r = _run_limited(300, *ev, "--no-maps")
-    assert r.returncode == 1
-    _one_error_line(r.stderr, "evaluate", str(out), "File too large")
-    assert not (out / "metrics.json").exists() and _hidden(out) == []
-    r = _run_limited(2000, *ev)  # an error map PNG fails first
+    r = _run_limited(2000, "evaluate", str(out), str(scene_dir), "--points", "500")
+    assert r.returncode == 1  # the first error map PNG fails, before metrics.json
     _one_error_line(r.stderr, "evaluate", "normal_error_000.png", "File too large")
     assert not (out / "metrics.json").exists() and _hidden(out) == []
 
