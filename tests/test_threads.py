@@ -19,15 +19,36 @@ def test_auto_threads_is_the_free_cores_rounded_at_least_one(cores, busy, want):
     assert threads.auto_threads(cores=cores, busy=busy) == want
 
 
-def test_busy_cores_is_the_larger_of_load_and_sampled_share(monkeypatch):
+def test_busy_cores_is_the_sampled_share_not_the_lagging_load(monkeypatch):
     samples = iter([(100.0, 400.0), (160.0, 480.0)])  # 60 of 80 jiffies busy: 75 %
     monkeypatch.setattr(threads, "_cpu_times", lambda: next(samples))
-    monkeypatch.setattr(os, "getloadavg", lambda: (0.5, 0.0, 0.0))
-    n = os.cpu_count()
-    assert threads.busy_cores(sample_s=0.0) == pytest.approx(max(0.5, 0.75 * n))
-    samples = iter([(100.0, 400.0), (100.0, 480.0)])  # idle now, busy a minute ago
-    monkeypatch.setattr(os, "getloadavg", lambda: (1.7, 0.0, 0.0))
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.7, 0.0, 0.0))  # a job that just ended
+    assert threads.busy_cores(sample_s=0.0) == pytest.approx(0.75 * os.cpu_count())
+    monkeypatch.setattr(threads, "_cpu_times", lambda: None)  # no /proc/stat: the load
     assert threads.busy_cores(sample_s=0.0) == pytest.approx(1.7)
+
+
+def test_governor_follows_the_cores_other_processes_use(monkeypatch):
+    clock = iter([0.0, 20.0, 20.0, 40.0, 40.0])  # init; then (check, probe) per update
+    stat = iter([0.0, 3000.0, 3000.0 + 800.0])  # all CPUs' busy jiffies (100 per s)
+    own = iter([0.0, 10.0, 18.0])  # this process's CPU seconds
+    monkeypatch.setattr(threads.time, "monotonic", lambda: next(clock))
+    monkeypatch.setattr(threads, "_cpu_times", lambda: (next(stat), 0.0))
+    monkeypatch.setattr(threads, "_own_cpu_s", lambda: next(own))
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        gov = threads.ThreadGovernor(check_s=10.0, cores=2)
+        gov.tick = 100.0
+        # 0-20 s: 30 CPU s in all, 10 ours -> others 1.0 core -> 1 thread
+        assert gov.update() == 1 and torch.get_num_threads() == 1
+        # 20-40 s: 8 CPU s in all, all ours (our one thread + system) -> others 0 -> 2
+        assert gov.update() == 2 and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+    assert threads.governor_for(3) is None
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert threads.governor_for(None) is None
 
 
 def test_proc_stat_times_are_monotonic():

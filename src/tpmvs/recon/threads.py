@@ -1,13 +1,16 @@
 """How many CPU threads a training run uses: the cores that other jobs leave free.
 
 Torch's default is one OpenMP thread per core. Every parallel operation then ends
-in a barrier that waits for all of its threads; on a machine whose cores are busy
-with other jobs one of them is usually descheduled, so each of the thousands of
-small operations of a training step waits for the scheduler to come back to it.
-On a 2-core box running two other jobs that made a step ~7× slower than with one
-thread (measurements: ``benchmarks/results/scale.md``, ``benchmarks/bench_threads.py``).
-So the default counts the cores that are not busy, and never uses more threads
-than cores are free.
+in a barrier that waits for all of its threads, and the waiting threads spin; on
+a machine whose cores are busy with other jobs one of them is usually
+descheduled, so each of the thousands of small operations of a training step
+waits for the scheduler to come back to it, while the spinning burns the CPU
+time the other jobs need. On a 2-core box with two other jobs that made a
+``fast`` step 2.7× slower than one thread, while on the idle box two threads are
+1.7× faster than one (``benchmarks/results/scale.md``, ``bench_threads.py``).
+So the default counts the cores that are not busy, at the start and again every
+:data:`CHECK_S` seconds of the run (:class:`ThreadGovernor`), and never uses
+more threads than cores are free.
 """
 
 from __future__ import annotations
@@ -17,8 +20,10 @@ import time
 
 import torch
 
-SAMPLE_S = 0.2
-"""Seconds over which the CPU's busy share is sampled (``/proc/stat``)."""
+SAMPLE_S = 0.25
+"""Seconds over which the CPU's busy share is sampled at the start (``/proc/stat``)."""
+CHECK_S = 10.0
+"""Seconds of training between two re-counts of the free cores."""
 
 
 def available_cores() -> int:
@@ -42,25 +47,23 @@ def _cpu_times() -> tuple[float, float] | None:
 
 
 def busy_cores(sample_s: float = SAMPLE_S) -> float:
-    """How many cores other processes keep busy now, in cores (0 when unknown).
+    """How many cores other processes keep busy now, in cores.
 
-    The larger of the 1-minute load average (slow to follow a new job) and the
-    busy share of all CPUs over ``sample_s`` seconds (this process sleeps
-    meanwhile, so it does not count itself).
+    The busy share of all CPUs over ``sample_s`` seconds, while this process
+    sleeps (so it does not count itself). Where ``/proc/stat`` is missing, the
+    1-minute load average (which lags: it still counts a job that ended a minute
+    ago, which is why it is not used where the sample is possible).
     """
-    try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):
-        load = 0.0
     a = _cpu_times()
-    if a is None:
-        return load
-    time.sleep(sample_s)
-    b = _cpu_times()
-    if b is None or b[1] <= a[1]:
-        return load
-    share = (b[0] - a[0]) / (b[1] - a[1])
-    return max(load, share * (os.cpu_count() or 1))
+    if a is not None:
+        time.sleep(sample_s)
+        b = _cpu_times()
+        if b is not None and b[1] > a[1]:
+            return (b[0] - a[0]) / (b[1] - a[1]) * (os.cpu_count() or 1)
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 0.0
 
 
 def auto_threads(cores: int | None = None, busy: float | None = None) -> int:
@@ -99,3 +102,56 @@ def set_cpu_threads(requested: int | None) -> int:
     if torch.get_num_threads() != requested:
         torch.set_num_threads(requested)
     return requested
+
+
+def _own_cpu_s() -> float:
+    t = os.times()
+    return t.user + t.system
+
+
+class ThreadGovernor:
+    """Follows the free cores during a run (the default, ``cpu_threads=None``).
+
+    :meth:`update` is called after every step; every ``check_s`` seconds it
+    counts the cores other processes used since the last check (all CPUs' busy
+    time minus this process's own CPU time) and sets torch's threads to the
+    cores left, at least 1. Returns the new count when it changed, else None.
+    """
+
+    def __init__(self, check_s: float = CHECK_S, cores: int | None = None) -> None:
+        self.check_s = check_s
+        self.cores = available_cores() if cores is None else cores
+        self.tick = float(os.sysconf("SC_CLK_TCK")) if hasattr(os, "sysconf") else 100.0
+        self._last = self._probe()
+
+    def _probe(self) -> tuple[float, float | None, float]:
+        t = _cpu_times()
+        return time.monotonic(), None if t is None else t[0], _own_cpu_s()
+
+    def others_busy(self) -> float | None:
+        """Cores used by other processes since the last probe (None: unknown)."""
+        (t0, b0, c0), (t1, b1, c1) = self._last, self._probe()
+        self._last = (t1, b1, c1)
+        if b0 is None or b1 is None or t1 <= t0:
+            return None
+        return max(0.0, ((b1 - b0) / self.tick - (c1 - c0)) / (t1 - t0))
+
+    def update(self) -> int | None:
+        if time.monotonic() - self._last[0] < self.check_s:
+            return None
+        busy = self.others_busy()
+        if busy is None:
+            return None
+        n = auto_threads(self.cores, busy)
+        if n == torch.get_num_threads():
+            return None
+        torch.set_num_threads(n)
+        return n
+
+
+def governor_for(requested: int | None) -> ThreadGovernor | None:
+    """A :class:`ThreadGovernor` when the thread count is the default policy's to
+    choose (``requested`` None and no ``OMP_NUM_THREADS``), else None."""
+    if requested is not None or os.environ.get("OMP_NUM_THREADS", "").strip():
+        return None
+    return ThreadGovernor()

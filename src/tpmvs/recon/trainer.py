@@ -31,7 +31,7 @@ from tpmvs.recon.methods import Method, make_method
 from tpmvs.recon.outputs import write_normal_maps
 from tpmvs.recon.sampling import PixelSampler
 from tpmvs.recon.step import training_losses
-from tpmvs.recon.threads import set_cpu_threads
+from tpmvs.recon.threads import governor_for, set_cpu_threads
 from tpmvs.recon.validate import validate_modality
 from tpmvs.render.normal_maps import render_normal_maps
 from tpmvs.render.views import ViewSet, mask_band, sphere_footprint
@@ -237,6 +237,7 @@ def reconstruct(
     out.mkdir(parents=True, exist_ok=True)
     device = resolve_device(config.device)
     threads = set_cpu_threads(config.cpu_threads) if device.type == "cpu" else None
+    governor = governor_for(config.cpu_threads) if device.type == "cpu" else None
     run = Run(scene, config, device)
     ckpt = out / "checkpoints" / "latest.pt"
     if resume:
@@ -285,12 +286,15 @@ def reconstruct(
                     raise TpmvsError(f"training diverged (non-finite loss {rollbacks} times)")
                 continue
             bar.update(1)
+            if governor is not None:  # follows the free cores (tpmvs.recon.threads)
+                governor.update()
             lost = watch.update(logs["hits"], run.step)
             if lost is not None:
                 tqdm.write(lost, file=sys.stderr)
             if run.step % config.log_every == 0 or run.step == run.total_steps:
                 logs["step"] = run.step
                 logs["train_s"] = clock()
+                logs["cpu_threads"] = torch.get_num_threads()
                 if getattr(run.method, "flip_share", None) is not None:
                     logs["phase_flip"] = run.method.flip_share  # phase=latent
                 history.append(logs)
