@@ -76,7 +76,7 @@ def _sphere_observations(T_v, eta_v, n_views=12, seed=0):
 def test_sphere_noiseless_recovers_T_and_eta():
     """A sphere of known T and η, noiseless: both recovered to 1e-3 at every vertex."""
     mesh, obs = _sphere_observations(np.full(642, T_OBJ), np.full(642, ETA))
-    cfg = ThermographyConfig(normal_std_deg=0.0, smooth_eta=None)
+    cfg = ThermographyConfig(normal_std_deg=0.0, smooth_eta=None, smooth_T_K=None)
     res = estimate_temperature_eta(obs, mesh.faces, float(band_radiance(T_ENV)), 0.03, 0.045, cfg)
     seen = res.n_views > 0
     assert seen.mean() > 0.8
@@ -98,7 +98,12 @@ def test_sphere_two_parts_with_smoothness_prior():
     mesh, obs = _sphere_observations(T_v, eta_v)
     E = float(band_radiance(T_ENV))
     free = estimate_temperature_eta(
-        obs, mesh.faces, E, 0.03, 0.045, ThermographyConfig(normal_std_deg=0.0, smooth_eta=None)
+        obs,
+        mesh.faces,
+        E,
+        0.03,
+        0.045,
+        ThermographyConfig(normal_std_deg=0.0, smooth_eta=None, smooth_T_K=None),
     )
     seen = free.n_views > 0
     assert np.abs(free.temperature_K - T_v)[seen].max() < 1e-3
@@ -125,14 +130,18 @@ def test_self_reflection_term_is_modelled():
     hit = np.arange(len(obs)) % 3 == 0
     seen_v = np.unique(obs.vertex)
     obs.self_hit[hit] = seen_v[(np.searchsorted(seen_v, obs.vertex[hit]) + 7) % len(seen_v)]
+    obs.self_hit_theta[hit] = np.deg2rad(50.0)
     L, E = float(band_radiance(T_OBJ)), float(band_radiance(T_ENV))
+    # the hit point sends ε₊(50°) L + R₊(50°) E back: an excess ε₊ (L − E) over E
+    sent = 1 - 0.5 * (fresnel_rs(np.deg2rad(50.0), ETA) + fresnel_rp(np.deg2rad(50.0), ETA))
     rs, rp = fresnel_rs(obs.theta[hit], ETA), fresnel_rp(obs.theta[hit], ETA)
-    extra = np.stack([0.5 * (rs + rp) * (L - E), 0.5 * (rp - rs) * (L - E)], -1)
+    X = sent * (L - E)
+    extra = np.stack([0.5 * (rs + rp) * X, 0.5 * (rp - rs) * X], -1)
     c, s = np.cos(2 * obs.phi[hit]), np.sin(2 * obs.phi[hit])
     obs.stokes[hit, 0] += extra[:, 0]
     obs.stokes[hit, 1] += c * extra[:, 1]
     obs.stokes[hit, 2] += s * extra[:, 1]
-    cfg = ThermographyConfig(normal_std_deg=0.0, smooth_eta=None)
+    cfg = ThermographyConfig(normal_std_deg=0.0, smooth_eta=None, smooth_T_K=None)
     res = estimate_temperature_eta(obs, mesh.faces, E, 0.03, 0.045, cfg)
     seen = res.n_views > 0
     assert np.abs(res.temperature_K[seen] - T_OBJ).max() < 1e-3
@@ -142,7 +151,9 @@ def test_self_reflection_term_is_modelled():
         E,
         0.03,
         0.045,
-        ThermographyConfig(normal_std_deg=0.0, smooth_eta=None, self_reflection=False),
+        ThermographyConfig(
+            normal_std_deg=0.0, smooth_eta=None, smooth_T_K=None, self_reflection=False
+        ),
     )
     assert np.abs(off.temperature_K[seen] - T_OBJ).mean() > 0.05
 
@@ -264,7 +275,7 @@ def test_simulated_sphere_end_to_end_noiseless(sphere_scene):
 
     scene = load_scene(sphere_scene, modalities=("thermal",))
     gt = trimesh.load(sphere_scene / "gt" / "mesh.ply", process=False)
-    res, rad, _ = measure(gt, scene, ThermographyConfig(smooth_eta=None))
+    res, rad, _ = measure(gt, scene, ThermographyConfig(smooth_eta=None, smooth_T_K=None))
     seen = res.n_views > 0
     assert rad.absolute and seen.mean() > 0.9
     assert np.abs(res.temperature_K[seen] - T_OBJ).max() < 1e-3

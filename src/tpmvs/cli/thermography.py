@@ -58,9 +58,24 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--smooth-t",
         type=float,
-        default=0.0,
+        default=0.5,
         metavar="K",
-        help="prior std of the temperature difference across a mesh edge, kelvin; 0 = none (0)",
+        help="prior std of the temperature difference across a mesh edge, kelvin; 0 = none (0.5)",
+    )
+    p.add_argument(
+        "--node-px",
+        type=float,
+        default=1.5,
+        metavar="PX",
+        help="group mesh vertices into one unknown per cell of this many pixel footprints "
+        "(the images resolve no finer); 0 = one unknown per vertex (1.5)",
+    )
+    p.add_argument(
+        "--sampling",
+        choices=("pixel", "vertex"),
+        default="pixel",
+        help="pixel: every mask pixel's ray hit on the mesh is an observation (default); "
+        "vertex: every visible vertex, Stokes interpolated at its projection",
     )
     p.add_argument(
         "--normal-std",
@@ -106,6 +121,7 @@ def run(args: argparse.Namespace) -> int:
     for name, val, lo in (
         ("--smooth-eta", args.smooth_eta, 0.0),
         ("--smooth-t", args.smooth_t, 0.0),
+        ("--node-px", args.node_px, 0.0),
     ):
         if not val >= lo:
             raise InputError(name, f"must be >= 0, got {val}")
@@ -124,6 +140,8 @@ def run(args: argparse.Namespace) -> int:
         theta_max_deg=args.theta_max,
         naive_emissivity=args.naive_emissivity,
         self_reflection=not args.no_self_reflection,
+        node_px=args.node_px,
+        sampling=args.sampling,
     )
     out = args.to if args.to is not None else Path(args.out) / "thermography"
     s = run_thermography(

@@ -7,8 +7,9 @@ p first; :func:`tpmvs.physics.opaque_body_stokes` plus a self-reflection term):
 
 with ``L = B(T)`` the vertex's black-body band radiance, ``E`` the environment's
 (background pixels), ``R₊ = ½(R_s + R_p)`` the Fresnel reflectances at (θ, η),
-and ``X = L_hit − E`` where the mirror ray of the view ray meets the object
-itself at a vertex of radiance ``L_hit`` (0 otherwise; updated at every iteration).
+and ``X = ε₊(θ', η') (L' − E)`` where the mirror ray of the view ray meets the
+object itself, at zenith θ' on a vertex of radiance ``L'`` and index η' (which
+sends ``ε₊ L' + R₊ E`` back; X = 0 otherwise; updated at every iteration).
 So s1 / (s0 − E) is the emission DoLP at (θ, η): the DoLP, corrected for the
 reflected environment, gives η, and η with θ gives the emissivity, hence T.
 
@@ -54,13 +55,16 @@ class ThermographyConfig:
     normal_std_deg: float | None = None
     """Zenith uncertainty of the mesh normals, degrees; None: measured from the AoLP
     residual against the mesh's normal azimuth (:func:`normal_std_from_aolp`)."""
-    smooth_T_K: float | None = None
+    smooth_T_K: float | None = 0.5
     """Prior standard deviation of the temperature difference across one mesh edge,
     kelvin (None: no smoothness prior on T)."""
     smooth_eta: float | None = 0.01
     """Prior standard deviation of the η difference across one mesh edge (None: none)."""
     self_reflection: bool = True
     """Model the object's reflection of itself (mirror rays that hit the mesh)."""
+    node_px: float = 1.5
+    """Size of the cells that group vertices into one unknown, in pixel footprints on
+    the object (0: one unknown per vertex)."""
     sampling: str = "pixel"
     """``"pixel"`` or ``"vertex"``: how views are sampled (:func:`tpmvs.thermography.observe`)."""
     naive_emissivity: float = 0.96
@@ -256,8 +260,10 @@ def estimate_temperature_eta(
 
     for _ in range(cfg.iterations):
         iters_done += 1
-        if cfg.self_reflection:  # lagged: the radiance of the hit vertex, as it stands
-            X = np.where(hit, L[np.clip(obs.self_hit, 0, None)] - E, 0.0)
+        if cfg.self_reflection:  # lagged: what the hit point sends back, as it stands
+            j = np.clip(obs.self_hit, 0, None)
+            rp_hit, _ = fresnel_terms(obs.self_hit_theta, eta[j])
+            X = np.where(hit, (1 - rp_hit) * (L[j] - E), 0.0)
         lin = linearise()
         if single and not use_prior:
             H, g = _blocks(vi, V, *lin)

@@ -36,6 +36,8 @@ class Observations:
         stokes: ``(O, 3)`` observed image-frame Stokes (the modality's units).
         self_hit: ``(O,)`` vertex that the mirror ray of the view ray meets first
             (−1: it leaves the object and sees the environment).
+        self_hit_theta: ``(O,)`` zenith angle of the mirror ray at the point it meets
+            (that point sends ``ε₊ B(T') + R₊ B(T_env)`` back along it).
         n_vertices: number of mesh vertices.
         n_views: number of views.
         corners: ``(O, 3)`` vertices whose values the observation sees, with
@@ -55,8 +57,11 @@ class Observations:
     n_views: int
     corners: np.ndarray | None = None
     bary: np.ndarray | None = None
+    self_hit_theta: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.self_hit_theta is None:
+            self.self_hit_theta = np.zeros(len(self.vertex))
         if self.corners is None:
             self.corners = np.repeat(np.asarray(self.vertex)[:, None], 3, axis=1)
             self.bary = np.zeros((len(self.vertex), 3))
@@ -78,6 +83,7 @@ class Observations:
             self.n_views,
             self.corners[keep],
             self.bary[keep],
+            self.self_hit_theta[keep],
         )
 
     @property
@@ -208,19 +214,25 @@ def observe(
     R = np.stack([c.R for c in modality.cameras])
     n_cam = np.einsum("oij,oj->oi", R[ci], n)
     phi = np.asarray(normal_azimuth(n_cam), dtype=np.float64)
-    self_hit = _self_hits(caster, verts[vi], n, -to_cam) if mirror else np.full(len(vi), -1)
-    return Observations(vi, ci, theta, phi, s, self_hit, len(verts), modality.n_views)
+    hit, hit_th = _self_hits(caster, verts[vi], n, -to_cam, mirror)
+    return Observations(
+        vi, ci, theta, phi, s, hit, len(verts), modality.n_views, self_hit_theta=hit_th
+    )
 
 
-def _self_hits(caster: MeshCaster, points: np.ndarray, n: np.ndarray, d: np.ndarray) -> np.ndarray:
+def _self_hits(
+    caster: MeshCaster, points: np.ndarray, n: np.ndarray, d: np.ndarray, cast: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """``(O,)`` nearest vertex of the first mesh hit of the mirror rays of view rays
-    ``d`` at ``points`` with normals ``n`` (−1: no hit). Hits within a few edges of
-    the start are its own facets at grazing angles, not a reflection: ignored."""
+    ``d`` at ``points`` with normals ``n`` (−1: no hit), and the mirror ray's zenith
+    angle there. Hits within a few edges of the start are its own facets at grazing
+    angles, not a reflection: ignored."""
     mesh = caster.mesh
     verts = np.asarray(mesh.vertices)
     out = np.full(len(points), -1, dtype=np.int64)
-    if len(points) == 0:
-        return out
+    th = np.zeros(len(points))
+    if len(points) == 0 or not cast:
+        return out, th
     m = d - 2 * (d * n).sum(1, keepdims=True) * n
     scale = float(np.abs(verts).max()) + 1e-12
     tri, ray, loc = caster.first_hit_ids(np.ascontiguousarray(points + 1e-4 * scale * n), m)
@@ -229,7 +241,12 @@ def _self_hits(caster: MeshCaster, points: np.ndarray, n: np.ndarray, d: np.ndar
     corners = np.asarray(mesh.faces)[tri]
     near = np.linalg.norm(verts[corners] - loc[:, None], axis=2).argmin(1)
     out[ray] = corners[np.arange(len(tri)), near]
-    return out
+    bary = np.clip(trimesh.triangles.points_to_barycentric(mesh.triangles[tri], loc), 0, None)
+    nh = (np.asarray(mesh.vertex_normals)[corners] * bary[..., None]).sum(1)
+    nh /= np.maximum(np.linalg.norm(nh, axis=1, keepdims=True), 1e-12)
+    mm = m[ray] / np.linalg.norm(m[ray], axis=1, keepdims=True)
+    th[ray] = np.arccos(np.clip(np.abs((nh * mm).sum(1)), 0.0, 1.0))
+    return out, th
 
 
 def _observe_pixels(
@@ -276,7 +293,7 @@ def _observe_pixels(
     if not parts["v"]:
         raise InputError("mesh", "no mask pixel's ray hits the mesh: wrong mesh for this scene?")
     cat = {k: np.concatenate(v) for k, v in parts.items()}
-    hit = _self_hits(caster, cat["p"], cat["n"], cat["d"]) if mirror else np.full(len(cat["v"]), -1)
+    hit, hit_th = _self_hits(caster, cat["p"], cat["n"], cat["d"], mirror)
     return Observations(
         cat["v"],
         cat["c"],
@@ -288,4 +305,5 @@ def _observe_pixels(
         modality.n_views,
         cat["corn"],
         cat["bary"],
+        hit_th,
     )

@@ -97,13 +97,63 @@ def measure(
         mesh, scene.thermal, stokes=stokes, mirror=cfg.self_reflection, sampling=cfg.sampling
     )
     t2 = time.perf_counter()
-    res = estimate_temperature_eta(obs, np.asarray(mesh.faces), E, sigma0, sigma1, cfg)
+    h = cfg.node_px * pixel_footprint(mesh, scene.thermal.cameras)
+    faces = np.asarray(mesh.faces)
+    node, n_nodes = cluster_vertices(np.asarray(mesh.vertices), h) if h > 0 else (None, 0)
+    if node is not None:
+        obs_n = replace(
+            obs,
+            vertex=node[obs.vertex],
+            corners=node[obs.corners],
+            self_hit=np.where(obs.self_hit >= 0, node[np.maximum(obs.self_hit, 0)], -1),
+            n_vertices=n_nodes,
+        )
+        res = expand(
+            estimate_temperature_eta(obs_n, node[faces], E, sigma0, sigma1, cfg), node, obs
+        )
+    else:
+        res = estimate_temperature_eta(obs, faces, E, sigma0, sigma1, cfg)
     t3 = time.perf_counter()
     info = {
         "noise_source": noise_src,
+        "unknowns": 2 * (n_nodes if node is not None else len(mesh.vertices)),
+        "node_size": h,
         "seconds": {"load_radiometry": t1 - t0, "observe": t2 - t1, "estimate": t3 - t2},
     }
     return res, rad, info
+
+
+def pixel_footprint(mesh: trimesh.Trimesh, cameras) -> float:
+    """Median size on the object of one pixel (world units): camera distance over the
+    focal length, over the views."""
+    c = np.asarray(mesh.bounding_box.centroid)
+    return float(np.median([np.linalg.norm(cam.center - c) / cam.K[0, 0] for cam in cameras]))
+
+
+def cluster_vertices(vertices: np.ndarray, h: float) -> tuple[np.ndarray, int]:
+    """Vertices grouped by a grid of cell size ``h``: ``(V,)`` node id and node count.
+    The unknowns live on the nodes: a reconstruction's marching-cubes mesh has many
+    vertices per pixel, and one unknown per pixel footprint is what the images resolve."""
+    keys = np.floor((vertices - vertices.min(0)) / h).astype(np.int64)
+    _, node = np.unique(keys, axis=0, return_inverse=True)
+    node = node.ravel()
+    return node, int(node.max()) + 1
+
+
+def expand(res: ThermographyResult, node: np.ndarray, obs) -> ThermographyResult:
+    """Node results onto the mesh vertices (each vertex takes its node's values)."""
+    names = (
+        "radiance",
+        "temperature_K",
+        "eta",
+        "temperature_std_K",
+        "eta_std",
+        "n_views",
+        "temperature_naive_K",
+        "temperature_naive_grazing_K",
+        "n_views_grazing",
+    )
+    return replace(res, obs=obs, **{n: getattr(res, n)[node] for n in names})
 
 
 def run_thermography(
