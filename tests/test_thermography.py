@@ -312,3 +312,23 @@ def test_cli_writes_outputs_and_refuses_bad_options(sphere_scene, tmp_path, caps
     assert col.visual.vertex_colors.shape == (len(col.vertices), 4)
     assert main(["thermography", str(run), str(sphere_scene), "--theta-max", "120"]) == 1
     assert "--theta-max" in capsys.readouterr().err
+
+
+def test_demo_helper_and_report_section(sphere_scene, tmp_path):
+    """The demo's thermography step and its report section (the demo runs it after
+    evaluate)."""
+    from tpmvs.cli.demo import _thermography
+    from tpmvs.data.io import load_scene
+    from tpmvs.evaluate.summary import write_report
+
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "mesh.ply").write_bytes((sphere_scene / "gt" / "mesh.ply").read_bytes())
+    times: dict[str, str] = {}
+    th = _thermography(run, sphere_scene, times)
+    assert th is not None and "thermography" in times
+    assert th["metrics"]["corrected"]["mae_K"] < 1e-3
+    scene = load_scene(sphere_scene)
+    page = write_report(scene, run, {}, out_dir=tmp_path, thermography=th).read_text()
+    assert "3D thermography" in page and "run/thermography/temperature.png" in page
+    assert "0.00 K /" in page  # the corrected error, printed beside the naive one

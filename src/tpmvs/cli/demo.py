@@ -93,15 +93,42 @@ def _demo(args: argparse.Namespace) -> int:
     metrics = evaluate_run(run_dir, scene, progress=progress)
     times["evaluate"] = f"{time.perf_counter() - t2:.1f} s"
 
+    thermo = _thermography(run_dir, scene_dir, times)
+
     print("[4/4] writing the report")
     times["total"] = f"{time.perf_counter() - t0:.1f} s"
     report = write_report(scene, run_dir, metrics, out_dir=out,
-                          extra={f"time: {k}": v for k, v in times.items()})  # fmt: skip
+                          extra={f"time: {k}": v for k, v in times.items()},
+                          thermography=thermo)  # fmt: skip
     print(
         f"\nChamfer {metrics['chamfer']:.3g} {metrics.get('units', 'm')} "
         f"({100 * metrics['chamfer_rel']:.3f} % of the bbox diagonal), "
         f"mean normal error {metrics['normal_mae_deg']:.2f}°, "
         f"F-score {metrics.get('fscore', float('nan')):.3f}; total {times['total']}"
     )
+    if thermo is not None and thermo.get("metrics"):
+        c, n = thermo["metrics"]["corrected"], thermo["metrics"]["naive"]
+        print(f"thermography: mean |T error| {c['mae_K']:.2f} K ({n['mae_K']:.2f} K for a 2D "
+              f"camera's constant emissivity; {c['silhouette_mae_K']:.2f} K vs "
+              f"{n['silhouette_mae_K']:.2f} K at theta > 60 deg)")  # fmt: skip
     print(f"mesh: {run_dir / 'mesh.ply'}\nreport: {report}")
     return 0
+
+
+def _thermography(run_dir: Path, scene_dir: Path, times: dict[str, str]) -> dict | None:
+    """Temperature and η on the reconstructed mesh (run/thermography/) and their error
+    against the simulated truth; None (with a message) if it fails."""
+    from tpmvs.errors import TpmvsError
+    from tpmvs.evaluate.thermography import evaluate_thermography
+    from tpmvs.thermography import run_thermography
+
+    t = time.perf_counter()
+    print("      + 3D thermography: temperature and refractive index on the mesh")
+    try:
+        summary = run_thermography(run_dir, scene_dir)
+        metrics = evaluate_thermography(run_dir / "thermography", scene_dir)
+    except TpmvsError as e:
+        print(f"      thermography skipped: {e}")
+        return None
+    times["thermography"] = f"{time.perf_counter() - t:.1f} s"
+    return {"summary": summary, "metrics": metrics, "dir": run_dir / "thermography"}

@@ -116,7 +116,7 @@ def report_figure(scene: Scene, run_dir: Path, metrics: dict[str, Any], views: l
 
 def write_report(
     scene: Scene, run_dir: str | Path, metrics: dict[str, Any], out_dir: str | Path | None = None,
-    extra: dict[str, Any] | None = None,
+    extra: dict[str, Any] | None = None, thermography: dict[str, Any] | None = None,
 ) -> Path:  # fmt: skip
     """Write ``report.png`` and ``report.html`` into ``out_dir`` (default ``run_dir``).
 
@@ -126,6 +126,10 @@ def write_report(
         metrics: what :func:`tpmvs.evaluate.evaluate_run` returned.
         out_dir: where the report goes.
         extra: more rows for the HTML table (e.g. timings).
+        thermography: ``{"summary", "metrics", "dir"}`` of a thermography run
+            (:func:`tpmvs.thermography.run_thermography`, and
+            :func:`tpmvs.evaluate.thermography.evaluate_thermography` or None): adds
+            a section with its numbers and renders.
 
     Returns:
         The path of ``report.html``.
@@ -153,9 +157,55 @@ th{{text-align:left;padding-right:2em}} img{{max-width:100%}}</style></head>
 <a href="{rel}/metrics.json">metrics.json</a>, <a href="{rel}/config.json">config.json</a>,
 <a href="{rel}/normals/compare.png">normals/compare.png</a>, error maps in
 <code>{html.escape(rel)}/eval/</code>.</p>
+{_thermography_section(thermography, out_dir)}
 <details><summary>metrics.json</summary><pre>{
         html.escape(json.dumps(metrics, indent=1, default=str)[:20000])
     }</pre></details>
 </body></html>
 """
     return atomic_write_text(out_dir / "report.html", page)
+
+
+def _thermography_section(th: dict[str, Any] | None, out_dir: Path) -> str:
+    """HTML of the 3D-thermography section of the report ("" without one)."""
+    if not th:
+        return ""
+    s, m = th["summary"], th.get("metrics")
+    rel = os.path.relpath(Path(th["dir"]), out_dir)
+    T, Tn = s.get("temperature_K", {}), s.get("temperature_naive_K", {})
+
+    def k(x: Any) -> str:
+        return "—" if x is None else f"{float(x):.2f} K"
+
+    rows = [
+        ("temperature min / mean / max", " / ".join(k(T.get(q)) for q in ("min", "mean", "max"))),
+        ("naive 2D answer, mean", k(Tn.get("mean"))),
+        ("median uncertainty", k(s.get("temperature_std_K", {}).get("median"))),
+        ("refractive index η by region", ", ".join(
+            f"{r['eta_weighted_mean']:.3f} ({100 * r['share']:.0f} %)" for r in s["eta_regions"])),
+    ]  # fmt: skip
+    if m:
+        c, n = m["corrected"], m["naive"]
+        rows += [
+            ("mean |T error|, corrected / naive", f"{k(c['mae_K'])} / {k(n['mae_K'])}"),
+            ("at θ > 60°, corrected / naive",
+             f"{k(c['silhouette_mae_K'])} / {k(n['silhouette_mae_K'])}"),
+            ("η per part (truth → median)", ", ".join(
+                f"{p['eta_true']:.2f} → {p['eta_median']:.3f}" for p in m["eta_parts"])),
+        ]  # fmt: skip
+    table = "\n".join(
+        f"<tr><th>{html.escape(a)}</th><td>{html.escape(b)}</td></tr>" for a, b in rows
+    )
+    imgs = [f for f in ("temperature.png", "temperature_naive.png", "temperature_error.png",
+                        "eta.png") if (Path(th["dir"]) / f).exists()]  # fmt: skip
+    pics = "\n".join(f'<p><img src="{rel}/{f}" alt="{f}"></p>' for f in imgs)
+    note = "" if s.get("absolute", True) else f"<p><b>{html.escape(s['note'])}</b></p>"
+    return f"""<h2>3D thermography</h2>
+<p>Temperature and refractive index per vertex of the mesh, from the thermal
+images: each view's zenith angle corrects the emissivity, the DoLP gives η. Beside
+it, the naive 2D answer (one emissivity for every angle, as a 2D thermal camera is
+set). Files: <a href="{rel}/mesh.ply">mesh.ply</a> (per-vertex temperature_K, eta,
+n_views, temperature_std_K), <a href="{rel}/mesh_colored.ply">mesh_colored.ply</a>,
+<a href="{rel}/summary.json">summary.json</a>.</p>
+{note}<table>{table}</table>
+{pics}"""
