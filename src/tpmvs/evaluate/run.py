@@ -70,7 +70,9 @@ def evaluate_run(
         ``chamfer_rel``, ``accuracy``, ``completeness``, ``precision``, ``recall``,
         ``fscore``, ``threshold`` (scene units), ``normal_mae_deg``,
         ``normal_median_deg``, ``coverage``, ``alignment`` ``{kind, R, t, scale, ...}``,
-        ``normal_reference`` and ``per_view_normal_mae_deg``.
+        ``normal_reference`` and ``per_view_normal_mae_deg``; ``thermography``
+        (temperature and η error, :mod:`tpmvs.evaluate.thermography`) when
+        ``OUT/thermography/mesh.ply`` exists and the scene has that truth.
 
     Raises:
         SceneError: if the mesh or the ground-truth mesh is missing or unreadable.
@@ -130,5 +132,12 @@ def evaluate_run(
         metrics.update(
             evaluate_regions(pred_al, gt, cams, out_dir / "eval", n_points, threshold_rel, seed)
         )
+    th_dir = out_dir / "thermography"
+    if (th_dir / "mesh.ply").exists():  # `tpmvs thermography` ran: its T and η error too
+        from tpmvs.evaluate.thermography import evaluate_thermography
+
+        th = evaluate_thermography(th_dir, sc.root, renders=error_maps)
+        if th is not None:
+            metrics["thermography"] = th
     write_json(out_dir / METRICS_FILE, metrics)
     return metrics
