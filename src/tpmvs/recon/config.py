@@ -50,6 +50,11 @@ class TrainConfig:
     """Width of the background ring of ``sample_domain="band"`` (MVAS: 31 pixels)."""
     mask_fraction: float = 0.5
     """Share of in-mask pixels for ``pixel_sampling="mask"``."""
+    edge_fraction: float = 0.0
+    """Share of each batch drawn from the pixels within ``edge_px`` of a mask's boundary,
+    on either side (thin parts, gaps, silhouettes); taken out of the uniform share."""
+    edge_px: int = 2
+    """Half-width of the boundary band of ``edge_fraction``, pixels."""
     lr: float = 1e-3
     """Adam learning rate."""
     lr_warmup_steps: int = 0

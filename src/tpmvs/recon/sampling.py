@@ -40,17 +40,32 @@ class PixelSampler:
         if domain is not None:
             self.domain = (domain.detach().cpu().reshape(-1) | m.reshape(-1)).nonzero().squeeze(1)
         self.gen = torch.Generator().manual_seed(int(seed))
+        self.edges, self.edge_fraction = None, 0.0
+
+    def set_edges(self, edges: torch.Tensor, fraction: float) -> None:
+        """Draw ``fraction`` of each batch from the ``(V, H, W)`` bool pixels ``edges``
+        (e.g. :func:`mask_edges`), out of the uniform share."""
+        share = self.fraction if self.mode == "mask" else 0.0
+        if not 0 <= fraction <= 1 - share:
+            raise InputError("edge_fraction", f"must lie in [0, {1 - share:g}], got {fraction}")
+        flat = edges.detach().cpu().reshape(-1).nonzero().squeeze(1)
+        self.edges, self.edge_fraction = (flat, float(fraction)) if flat.numel() else (None, 0.0)
 
     def sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """``n`` samples: ``(view_ids (n,), flat (n,))`` long CPU tensors."""
         n_in = round(n * self.fraction) if self.mode == "mask" else 0
+        n_edge = round(n * self.edge_fraction) if self.edges is not None else 0
+        n_uni = n - n_in - n_edge
         if self.domain is None:
-            g = torch.randint(0, self.n_views * self.n_pix, (n - n_in,), generator=self.gen)
+            g = torch.randint(0, self.n_views * self.n_pix, (n_uni,), generator=self.gen)
         else:
-            g = self.domain[torch.randint(0, self.domain.numel(), (n - n_in,), generator=self.gen)]
+            g = self.domain[torch.randint(0, self.domain.numel(), (n_uni,), generator=self.gen)]
         if n_in:
             pick = torch.randint(0, self.inside.numel(), (n_in,), generator=self.gen)
             g = torch.cat([self.inside[pick], g])
+        if n_edge:
+            pick = torch.randint(0, self.edges.numel(), (n_edge,), generator=self.gen)
+            g = torch.cat([g, self.edges[pick]])
         return g // self.n_pix, g % self.n_pix
 
     def steps_per_pass(self, batch: int) -> int:
@@ -67,3 +82,21 @@ class PixelSampler:
 
     def set_state(self, state: torch.Tensor) -> None:
         self.gen.set_state(state)
+
+
+def mask_edges(masks: torch.Tensor, px: int) -> torch.Tensor:
+    """``(V, H, W)`` bool: pixels within ``px`` (city-block) of a mask's boundary, inside
+    or outside: the mask grown by ``px`` minus the mask shrunk by ``px``. A part of the
+    object thinner than ``2 px`` lies wholly in it."""
+    if px < 1:
+        raise InputError("edge_px", f"must be >= 1, got {px}")
+    kernel = torch.tensor([[0.0, 1.0, 0.0], [1.0, 1.0, 1.0], [0.0, 1.0, 0.0]])[None, None]
+
+    def grow(m: torch.Tensor) -> torch.Tensor:
+        x = m.detach().cpu().to(torch.float32)[:, None]
+        for _ in range(int(px)):
+            x = (torch.nn.functional.conv2d(x, kernel, padding=1) > 0).to(x.dtype)
+        return x[:, 0].bool()
+
+    m = masks.detach().cpu().bool()
+    return grow(m) & grow(~m)

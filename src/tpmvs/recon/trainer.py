@@ -29,7 +29,7 @@ from tpmvs.recon.config import TrainConfig
 from tpmvs.recon.mesh import extract_mesh, write_mesh
 from tpmvs.recon.methods import Method, make_method
 from tpmvs.recon.outputs import write_normal_maps
-from tpmvs.recon.sampling import PixelSampler
+from tpmvs.recon.sampling import PixelSampler, mask_edges
 from tpmvs.recon.step import training_losses
 from tpmvs.recon.threads import governor_for, set_cpu_threads
 from tpmvs.recon.validate import validate_modality
@@ -141,6 +141,8 @@ class Run:
             cfg.seed,
             sampling_domain(self.views, cfg),
         )
+        if cfg.edge_fraction > 0:
+            self.sampler.set_edges(mask_edges(self.views.masks, cfg.edge_px), cfg.edge_fraction)
         self.steps_per_epoch = cfg.steps_per_epoch or self.sampler.steps_per_pass(cfg.batch_pixels)
         self.total_steps = cfg.epochs * self.steps_per_epoch
         self.step = 0
