@@ -332,3 +332,35 @@ def test_demo_helper_and_report_section(sphere_scene, tmp_path):
     page = write_report(scene, run, {}, out_dir=tmp_path, thermography=th).read_text()
     assert "3D thermography" in page and "run/thermography/temperature.png" in page
     assert "0.00 K /" in page  # the corrected error, printed beside the naive one
+
+
+def test_ingest_learns_counts_to_radiance_from_references(tmp_path):
+    """A blackbody patch and the room, in counts of a known linear camera: the learned
+    map is that camera's, and the thermography reads radiance through it."""
+    from tpmvs.capture.radiometry import learn_radiometry
+
+    a, b = 0.004, -3.0  # radiance of one polarizer image = a · counts + b
+    N, H, W = 3, 20, 30
+    L_room, L_bb = float(band_radiance(T_ENV)), float(band_radiance(333.15))
+    img = np.full((N, H, W, 4), (0.5 * L_room - b) / a)
+    img[:, 2:6, 3:9] = (0.5 * (0.98 * L_bb + 0.02 * L_room) - b) / a
+    masks = np.zeros((N, H, W), bool)
+    masks[:, 10:16, 12:20] = True
+    entry = {
+        "references": [
+            {"region": [3, 2, 9, 6], "t_K": 333.15, "emissivity": 0.98},
+            {"background": True, "t_K": T_ENV},
+        ],
+        "t_ambient_K": T_ENV,
+    }
+    r = learn_radiometry(entry, img, masks, tmp_path / "capture.json")
+    assert r["gain"] == pytest.approx(a, rel=1e-9) and r["offset"] == pytest.approx(b, abs=1e-7)
+    m = _modality({"image_units": "counts", "radiometry": r}, np.zeros((1, 12, 16, 3)))
+    assert scene_radiometry(m).gain == pytest.approx(a)
+    with pytest.raises(SceneError, match="capture.json.*different temperatures"):
+        learn_radiometry(
+            {"references": [entry["references"][1]] * 2}, img, masks, tmp_path / "capture.json"
+        )
+    with pytest.raises(SceneError, match="not inside"):
+        bad = {"references": [{"region": [0, 0, 99, 5], "t_K": 300.0}, entry["references"][1]]}
+        learn_radiometry(bad, img, masks, tmp_path / "capture.json")

@@ -182,6 +182,13 @@ def ingest_capture(
             else "relative (raw counts / full scale)"
         }
         meta["source"] = "tpmvs ingest"
+        if n == "thermal":  # counts -> radiance from references of known temperature
+            from tpmvs.capture.radiometry import learn_radiometry
+
+            entry = (capture.meta.get("thermal") or {}).get("radiometry")
+            learned = learn_radiometry(entry, images, masks, capture.root / "capture.json")
+            if learned is not None:
+                meta["radiometry"] = learned
         mods[n] = Modality(
             n, cams[n], scale_mat, masks, stokes=stokes, images=images, angles_rad=angles, meta=meta
         )
