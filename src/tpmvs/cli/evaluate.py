@@ -15,7 +15,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
             "then compute the Chamfer distance (mean of the two directed mean "
             "point-to-surface distances, scene units), precision/recall/F-score at a "
             "threshold, and the mean normal angular error over the thermal views. "
-            "Writes OUT/metrics.json and OUT/eval/normal_error_<iii>.png."
+            "Writes OUT/metrics.json and OUT/eval/normal_error_<iii>.png. Unless "
+            "--no-regions: where the error lives (by height band, by the number of views "
+            "that see the surface, by curvature; the Chamfer distance on the observed "
+            "surface), OUT/eval/error.ply (the GT mesh with per-vertex signed error) and "
+            "OUT/eval/error_render.png."
         ),
     )
     p.add_argument("out", type=Path, metavar="OUT", help="reconstruction folder with mesh.ply")
@@ -30,6 +34,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="F-score threshold as a fraction of the GT bounding-box diagonal (0.01)",
     )
     p.add_argument("--no-maps", action="store_true", help="skip the error-map PNGs")
+    p.add_argument(
+        "--no-regions",
+        action="store_true",
+        help="skip the per-region diagnostics, error.ply and error_render.png (faster)",
+    )
     p.add_argument("--seed", type=int, default=0, help="sampling seed (0)")
     p.set_defaults(func=run)
 
@@ -50,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
         n_points=args.points,
         threshold_rel=args.threshold_rel,
         error_maps=not args.no_maps,
+        regions=not args.no_regions,
         seed=args.seed,
     )
     u = m["units"]
@@ -60,5 +70,13 @@ def run(args: argparse.Namespace) -> int:
         f"coverage {100 * m['coverage']:.1f}%), alignment {m['alignment']['kind']} "
         f"({m['alignment']['rotation_deg']:.2f} deg)"
     )
+    if "regions" in m:
+        obs = m["chamfer_observed_rel"]
+        obs_text = "n/a" if obs is None else f"{100 * obs:.3g}%"
+        print(
+            f"observed surface: chamfer {obs_text} of diagonal; "
+            f"{100 * m['unobserved_share']:.1f}% of the GT surface is seen by no view "
+            f"(signed error map: {Path(args.out) / 'eval' / 'error.ply'})"
+        )
     print(f"wrote {Path(args.out) / 'metrics.json'}")
     return 0
