@@ -34,7 +34,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--batch-pixels", type=int, default=None, help="pixels per iteration")
     p.add_argument("--mesh-resolution", type=int, default=None, help="marching-cubes grid size")
     p.add_argument("--seed", type=int, default=None, help="random seed")
-    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument(
+        "--threads",
+        type=int,
+        default=None,
+        help="torch CPU threads (default: the cores other jobs leave free, re-counted "
+        "every 10 s of training; OMP_NUM_THREADS when set)",
+    )
     p.add_argument("--config", type=Path, default=None, help="JSON file of option overrides")
     p.add_argument(
         "--set",

@@ -119,9 +119,10 @@ class TrainConfig:
     device: str = "auto"
     """``auto``, ``cpu``, ``cuda`` or any torch device string."""
     cpu_threads: int | None = None
-    """Torch CPU threads. None: ``OMP_NUM_THREADS`` when set, else the cores not busy
-    with other jobs at the start (``tpmvs.recon.threads.auto_threads``; more threads
-    than free cores made steps ~7× slower on a busy 2-core machine)."""
+    """Torch CPU threads. None: ``OMP_NUM_THREADS`` when set, else the cores other jobs
+    leave free, counted at the start and every 10 s of training
+    (``tpmvs.recon.threads``; two threads on a 2-core box running two other jobs made
+    ``fast`` steps 2.7× slower than one, ``benchmarks/results/scale.md``)."""
     checkpoint_minutes: float = 5.0
     """Wall minutes between checkpoints (also written at the end and on Ctrl-C)."""
     max_minutes: float | None = None
