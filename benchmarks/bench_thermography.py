@@ -74,7 +74,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--root", type=Path, default=Path("/tmp/14"), help="scenes and runs live here")
     ap.add_argument("--out", type=Path, default=Path("/tmp/14/bench"), help="output folder")
     ap.add_argument("--json", type=Path, default=None, help="write all results here")
-    ap.add_argument("--variants", action="store_true", help="also measure the variants")
+    ap.add_argument("--variants", action="store_true", help="measure the variants too")
+    ap.add_argument(
+        "--variants-on", nargs="*", default=None, help="scenes for the variants (default: all)"
+    )
     ap.add_argument("--gt-only", action="store_true", help="only the ground-truth meshes")
     ap.add_argument("--recon-only", action="store_true", help="only the reconstructed meshes")
     args = ap.parse_args(argv)
@@ -88,7 +91,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.recon_only:
             meshes.pop("GT")
         for which, mesh in meshes.items():
-            variants = VARIANTS if args.variants else {"default": {}}
+            wanted = args.variants and (args.variants_on is None or name in args.variants_on)
+            variants = VARIANTS if wanted and which == "recon" else {"default": {}}
             for vname, over in variants.items():
                 cfg = replace(base, **over)
                 out = args.out / f"{name}_{which}_{vname.replace(' ', '_')}"

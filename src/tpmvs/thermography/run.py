@@ -108,9 +108,8 @@ def measure(
             self_hit=np.where(obs.self_hit >= 0, node[np.maximum(obs.self_hit, 0)], -1),
             n_vertices=n_nodes,
         )
-        res = expand(
-            estimate_temperature_eta(obs_n, node[faces], E, sigma0, sigma1, cfg), node, obs
-        )
+        res = estimate_temperature_eta(obs_n, node[faces], E, sigma0, sigma1, cfg)
+        res = expand(res, node, obs, np.asarray(mesh.vertices), h)
     else:
         res = estimate_temperature_eta(obs, faces, E, sigma0, sigma1, cfg)
     t3 = time.perf_counter()
@@ -140,20 +139,36 @@ def cluster_vertices(vertices: np.ndarray, h: float) -> tuple[np.ndarray, int]:
     return node, int(node.max()) + 1
 
 
-def expand(res: ThermographyResult, node: np.ndarray, obs) -> ThermographyResult:
-    """Node results onto the mesh vertices (each vertex takes its node's values)."""
-    names = (
-        "radiance",
-        "temperature_K",
-        "eta",
-        "temperature_std_K",
-        "eta_std",
-        "n_views",
-        "temperature_naive_K",
-        "temperature_naive_grazing_K",
-        "n_views_grazing",
-    )
-    return replace(res, obs=obs, **{n: getattr(res, n)[node] for n in names})
+def expand(
+    res: ThermographyResult, node: np.ndarray, obs, vertices: np.ndarray, h: float
+) -> ThermographyResult:
+    """Node results onto the mesh vertices. Counts and uncertainties: the vertex's own
+    node's. Temperatures and η: a Gaussian-weighted mean (σ = h/2) of the nodes whose
+    centroid lies within ``h`` of the vertex (its own always included), so that the
+    cells do not show as blocks where the field varies."""
+    from scipy.spatial import cKDTree
+
+    own = ("temperature_std_K", "eta_std", "n_views", "n_views_grazing")
+    smooth = ("radiance", "temperature_K", "eta", "temperature_naive_K",
+              "temperature_naive_grazing_K")  # fmt: skip
+    n = int(node.max()) + 1
+    cnt = np.bincount(node, minlength=n).astype(np.float64)
+    cent = np.stack([np.bincount(node, vertices[:, k], n) for k in range(3)], 1) / cnt[:, None]
+    k = min(8, n)
+    dist, idx = cKDTree(cent).query(vertices, k=k)
+    dist, idx = dist.reshape(len(vertices), k), idx.reshape(len(vertices), k)
+    w = np.exp(-0.5 * (dist / (0.5 * h)) ** 2) * (dist <= h)
+    w = np.concatenate([w, np.ones((len(vertices), 1))], 1)  # the vertex's own node
+    idx = np.concatenate([idx, node[:, None]], 1)
+    out = {name: getattr(res, name)[node] for name in own}
+    for name in smooth:
+        vals = getattr(res, name)[idx]
+        ok = np.isfinite(vals)
+        wk = np.where(ok, w, 0.0)
+        tot = wk.sum(1)
+        mean = np.where(ok, vals, 0.0).__mul__(wk).sum(1) / np.where(tot > 0, tot, 1.0)
+        out[name] = np.where(tot > 0, mean, np.nan)
+    return replace(res, obs=obs, **out)
 
 
 def run_thermography(
