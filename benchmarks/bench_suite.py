@@ -103,9 +103,13 @@ def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
     cfg = with_overrides(preset(args.preset), args.set)
     cfg.progress = False
     cfg.normal_maps = False
+    cfg.cpu_threads = args.threads
     scene = load_scene(scene_dir, modalities=("thermal",))
     t, c = time.perf_counter(), time.process_time()
-    res = reconstruct(scene, out, cfg)
+    if args.from_run:
+        res, source = remesh(scene, cfg, Path(args.from_run) / name, out)
+    else:
+        res, source = reconstruct(scene, out, cfg), None
     wall, cpu = time.perf_counter() - t, (time.process_time() - c) / args.threads
     m = evaluate_run(out, scene, error_maps=False, progress=False)
     reg = m.get("regions", {})
@@ -131,8 +135,28 @@ def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
         "machine": platform.processor() or platform.machine(),
         "threads": args.threads,
     }
+    if source is not None:  # trained by another run: its training time, this extraction
+        row.update({k: source[k] for k in ("steps", "train_cpu_min", "cpu_min", "wall_min")})
+        row["from_run"], row["remesh_cpu_min"] = args.from_run, cpu / 60
     atomic_write_json(out / "row.json", row)
     return row
+
+
+def remesh(scene, cfg, source: Path, out: Path):
+    """Mesh the field trained in the suite run folder ``source`` with ``cfg``'s mesh
+    options (no training); returns a result with ``steps`` and the source's row."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from tpmvs.recon.checkpoint import load_checkpoint
+    from tpmvs.recon.trainer import Run, _finish
+
+    run = Run(scene, cfg, torch.device("cpu"))
+    run.load(load_checkpoint(source / "checkpoints" / "latest.pt", torch.device("cpu")))
+    out.mkdir(parents=True, exist_ok=True)
+    _finish(run, out, cfg)
+    return SimpleNamespace(steps=run.step), json.loads((source / "row.json").read_text())
 
 
 COLUMNS = (
@@ -281,6 +305,12 @@ def main(argv: list[str] | None = None) -> int:
         "--eval-only", action="store_true", help="re-evaluate the meshes in OUT, no training"
     )
     ap.add_argument("--compare", default=None, help="another suite OUT: add ratio columns")
+    ap.add_argument(
+        "--from-run",
+        default=None,
+        help="another suite OUT: mesh its trained fields again with this run's --set "
+        "mesh options (component_share, mesh_resolution), no training",
+    )
     args = ap.parse_args(argv)
 
     out, cache = Path(args.out), Path(args.cache)

@@ -55,6 +55,11 @@ class TrainConfig:
     on either side (thin parts, gaps, silhouettes); taken out of the uniform share."""
     edge_px: int = 2
     """Half-width of the boundary band of ``edge_fraction``, pixels."""
+    edge_fraction: float = 0.0
+    """Share of each batch drawn from the pixels within ``edge_px`` of a mask's boundary,
+    on either side (thin parts, gaps, silhouettes); taken out of the uniform share."""
+    edge_px: int = 2
+    """Half-width of the boundary band of ``edge_fraction``, pixels."""
     lr: float = 1e-3
     """Adam learning rate."""
     lr_warmup_steps: int = 0
@@ -112,6 +117,10 @@ class TrainConfig:
     """Marching-cubes grid points per axis over [-1, 1]³."""
     largest_component: bool = True
     """Keep only the largest connected component of the mesh."""
+    component_share: float = 1.0
+    """With ``largest_component``, also keep every other connected component with at
+    least this share of the largest one's faces (1: the largest only). Thin parts whose
+    link to the body the field lost (a rod seen only against the body) survive."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
     seed: int = 0

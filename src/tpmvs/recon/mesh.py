@@ -55,6 +55,7 @@ def extract_mesh(
     resolution: int = 256,
     largest_component: bool = True,
     progress: bool = False,
+    component_share: float = 1.0,
 ) -> trimesh.Trimesh:
     """Zero level set of ``field`` as a mesh in **world units**.
 
@@ -63,6 +64,8 @@ def extract_mesh(
         scale_mat: ``(4, 4)`` with ``x_world = scale_mat @ x_normalized``.
         resolution: grid points per axis over ``[-1, 1]³``.
         largest_component: keep only the connected component with most faces.
+        component_share: with ``largest_component``, also keep the components with at
+            least this share of the largest one's faces (1: the largest only).
         progress: tqdm bar over grid blocks.
 
     Raises:
@@ -81,7 +84,9 @@ def extract_mesh(
     if largest_component and len(mesh.faces):
         parts = mesh.split(only_watertight=False)
         if len(parts) > 1:
-            mesh = max(parts, key=lambda m: len(m.faces))
+            big = max(len(m.faces) for m in parts)
+            keep = [m for m in parts if len(m.faces) >= component_share * big]
+            mesh = keep[0] if len(keep) == 1 else trimesh.util.concatenate(keep)
     return mesh
 
 

@@ -347,6 +347,7 @@ def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
         config.mesh_resolution,
         config.largest_component,
         progress=config.progress,
+        component_share=config.component_share,
     )
     write_mesh(mesh, out / "mesh.ply")
     if config.normal_maps:
