@@ -55,11 +55,6 @@ class TrainConfig:
     on either side (thin parts, gaps, silhouettes); taken out of the uniform share."""
     edge_px: int = 2
     """Half-width of the boundary band of ``edge_fraction``, pixels."""
-    edge_fraction: float = 0.0
-    """Share of each batch drawn from the pixels within ``edge_px`` of a mask's boundary,
-    on either side (thin parts, gaps, silhouettes); taken out of the uniform share."""
-    edge_px: int = 2
-    """Half-width of the boundary band of ``edge_fraction``, pixels."""
     lr: float = 1e-3
     """Adam learning rate."""
     lr_warmup_steps: int = 0
