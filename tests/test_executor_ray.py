@@ -9,6 +9,7 @@ exactly one record per cell.
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import threading
@@ -144,3 +145,20 @@ def test_batch_command_on_ray_gives_the_same_row(cluster, scenes, local_records,
     for k in METRICS:
         assert float(row[k]) == pytest.approx(want[k], rel=1e-6), k
     assert row["cpu_threads"] == "1" and row["attempts"] == "1"
+
+
+def test_benchmark_on_ray_simulates_and_reconstructs_like_local(cluster, tmp_path):
+    pytest.importorskip("mitsuba", reason="the benchmark's scenes have a visible modality")
+    from tpmvs.evaluate.benchmark import run_benchmark
+
+    kw = {"preset": "tiny", "figure": False, "log": lambda s: None,
+          "overrides": {"cpu_threads": 1}}  # fmt: skip
+    loc = run_benchmark(["sphere"], ["mvas"], tmp_path / "local", **kw)
+    on_ray = run_benchmark(["sphere"], ["mvas"], tmp_path / "ray", executor="ray", **kw)
+    assert ray.is_initialized()  # the module's cluster was used, not shut down
+    (a,), (b,) = loc, on_ray
+    assert a["status"] == b["status"] == "done"
+    for k in METRICS:
+        assert b[k] == pytest.approx(a[k], rel=1e-6), k
+    rec = json.loads((tmp_path / "ray/runs/sphere/mvas/cell.json").read_text())
+    assert rec["pid"] != os.getpid()

@@ -194,6 +194,13 @@ def _simulate(obj: BenchObject, path: Path, preset: BenchPreset, seed: int, resu
     return load_scene(path)
 
 
+def _simulate_only(obj: BenchObject, path: Path, preset: BenchPreset, seed: int, resume: bool,
+                   sim_overrides: dict[str, Any]) -> str:  # fmt: skip
+    """Simulate one scene folder (a Ray task of ``run_benchmark``); returns its path."""
+    _simulate(obj, path, preset, seed, resume, sim_overrides)
+    return str(path)
+
+
 def _row(obj: BenchObject, method: str, cfg: Any, m: dict[str, Any], train_s: float) -> dict:
     keys = (
         "chamfer",
@@ -307,15 +314,32 @@ def run_benchmark(
         raise InputError("objects", "give at least one object")
     bp, out = BENCH_PRESETS[preset], Path(out)
     overrides = dict(overrides or {})
-    scenes, cells = {}, []
-    for obj in objs:
-        t0 = time.perf_counter()
-        scene = _simulate(obj, out / "scenes" / obj.name, bp, seed, resume, sim_overrides or {})
-        scenes[obj.name] = scene
-        log(f"[{obj.name}] scene ({obj.material}) in {time.perf_counter() - t0:.0f} s")
-        cells += [_cell(obj, method, bp, seed, overrides, out) for method in methods]
-    records = run_grid(cells, executor, resume=resume, retries=retries, log=log,
-                       progress=progress, **(executor_options or {}))  # fmt: skip
+    opts = dict(executor_options or {})
+    on_ray = executor == "ray"
+    if on_ray:  # one cluster for the scenes and the cells
+        from tpmvs.executor.ray_cluster import import_ray, init_ray, local_cpus, map_on_ray
+
+        started = init_ray(opts.get("address"), local_cpus(opts.get("address"), opts.get(
+            "workers"), opts.get("cpus_per_cell", 1)))  # fmt: skip
+    try:
+        if on_ray:
+            t0 = time.perf_counter()
+            map_on_ray(_simulate_only, [(o, (out / "scenes" / o.name).resolve(), bp, seed, resume,
+                                         sim_overrides or {}) for o in objs])  # fmt: skip
+            log(f"{len(objs)} scenes on Ray in {time.perf_counter() - t0:.0f} s")
+        scenes, cells = {}, []
+        for obj in objs:
+            t0 = time.perf_counter()
+            scene = _simulate(obj, out / "scenes" / obj.name, bp, seed, resume or on_ray,
+                              sim_overrides or {})  # fmt: skip
+            scenes[obj.name] = scene
+            log(f"[{obj.name}] scene ({obj.material}) in {time.perf_counter() - t0:.0f} s")
+            cells += [_cell(obj, method, bp, seed, overrides, out) for method in methods]
+        records = run_grid(cells, executor, resume=resume, retries=retries, log=log,
+                           progress=progress, **opts)  # fmt: skip
+    finally:
+        if on_ray and started:
+            import_ray().shutdown()
     rows, by_name = [], {o.name: o for o in objs}
     for cell, rec in zip(cells, records):
         obj, method = by_name[cell.labels["object"]], cell.labels["method"]

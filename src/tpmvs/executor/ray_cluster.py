@@ -36,6 +36,28 @@ def _task(cell: Cell, cpus: float) -> dict[str, Any]:
     return run_cell(cell, cpu_threads=max(1, int(cpus)))
 
 
+def local_cpus(address: str | None, workers: int | None, cpus_per_cell: float) -> int | None:
+    """CPUs of a locally started cluster: ``workers`` cells' worth, else all CPUs;
+    None when joining a cluster (its nodes say what they have)."""
+    import math
+    import os
+
+    if address:
+        return None
+    if workers is not None:
+        return math.ceil(workers * cpus_per_cell)
+    return os.cpu_count()
+
+
+def map_on_ray(fn: Any, calls: Sequence[tuple], num_cpus: float = 1, retries: int = 1) -> list:
+    """``[fn(*args) for args in calls]`` as Ray tasks on the initialised cluster
+    (``fn`` defined at module level, so that workers import it by name)."""
+    ray = import_ray()
+    remote = ray.remote(fn).options(num_cpus=num_cpus, max_retries=retries,
+                                    retry_exceptions=True)  # fmt: skip
+    return ray.get([remote.remote(*args) for args in calls])
+
+
 def init_ray(address: str | None, num_cpus: int | None = None, **kw: Any) -> bool:
     """Connect to ``address`` or start a local cluster of ``num_cpus`` CPUs.
 
@@ -70,15 +92,7 @@ def run_ray(
     pending tasks are cancelled; finished cells stay on disk.
     """
     ray = import_ray()
-    import math
-    import os
-
-    num_cpus = None
-    if workers is not None:
-        num_cpus = math.ceil(workers * cpus_per_cell)
-    elif not address:
-        num_cpus = os.cpu_count()
-    started = init_ray(address, num_cpus)
+    started = init_ray(address, local_cpus(address, workers, cpus_per_cell))
     try:
         remote = ray.remote(_task).options(
             num_cpus=cpus_per_cell,
