@@ -1,10 +1,10 @@
 """Rotating polarizer against a single-shot thermal mosaic camera on the same object.
 
-    python benchmarks/bench_mosaic.py aolp [--mesh PATH] [--views 24] [--noisy SCENE ...]
+    python benchmarks/bench_mosaic.py aolp [--mesh PATH] [--views 24] [--netd K] [--noisy SCENE ...]
     python benchmarks/bench_mosaic.py table NAME=SCENE:RUN ...
 
-``aolp``: simulates (in memory, noise-free) the object seen by the rotating polarizer
-(320×256) and by mosaic sensors (640×512 and 320×256 raw, superpixel and bilinear
+``aolp``: simulates (in memory, noise-free unless ``--netd``) the object seen by the
+rotating polarizer (320×256) and by mosaic sensors (640×512 and 320×256 raw, superpixel and bilinear
 demosaicing), and prints the AoLP error against the azimuth φ of the ground-truth
 normals, near edges and in the interior. Edges: object pixels within 2 px (pixels of
 a 320-wide image) of the silhouette or of a normal discontinuity (neighbouring GT normals
@@ -26,7 +26,7 @@ import numpy as np
 from scipy import ndimage
 
 from tpmvs.geometry import pixel_grid, pixel_rays
-from tpmvs.polarimetry import aolp
+from tpmvs.polarimetry import aolp, stokes_from_polarizer_images
 from tpmvs.simulate import Sensor, SimConfig, load_object, simulate_scene
 
 SPOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes" / "spot.obj"
@@ -86,12 +86,20 @@ def run_aolp(args: argparse.Namespace) -> None:
     for name, (w, h, mos, dem) in SETUPS.items():
         sensor = Sensor(width=w, height=h, pitch_um=12.0 * 320 / w)
         config = SimConfig(
-            n_views=args.views, sensor=sensor, netd_K=0.0, thermal_mosaic=mos, mosaic_demosaic=dem
+            n_views=args.views,
+            sensor=sensor,
+            netd_K=args.netd,
+            thermal_mosaic=mos,
+            mosaic_demosaic=dem,
         )
         scene = simulate_scene(mesh, None, config, progress=False)
         th = scene.thermal
-        e = aolp_errors(th.stokes, th.masks, scene.gt.thermal_normals, th.cameras)
-        print(_row(f"{name}, noise-free", th, e, args.views))
+        stokes = th.stokes  # noise-free (what the sensor measures without noise)
+        if args.netd > 0:
+            stokes = stokes_from_polarizer_images(th.images, th.angles_rad)
+        e = aolp_errors(stokes, th.masks, scene.gt.thermal_normals, th.cameras)
+        what = f"NETD {1e3 * args.netd:g} mK" if args.netd > 0 else "noise-free"
+        print(_row(f"{name}, {what}", th, e, args.views))
     for path in args.noisy:
         from tpmvs.data import load_scene
 
@@ -137,6 +145,9 @@ def main() -> None:
     a = sub.add_parser("aolp", help="AoLP error near edges vs interior, noise-free setups")
     a.add_argument("--mesh", default=str(SPOT), help="mesh file (y-up OBJ) or a built-in")
     a.add_argument("--views", type=int, default=24, help="turntable views")
+    a.add_argument(
+        "--netd", type=float, default=0.0, help="NETD per frame, K (default 0: noise-free)"
+    )
     a.add_argument("--noisy", nargs="*", default=[], help="scene folders to evaluate too")
     a.set_defaults(func=run_aolp)
     t = sub.add_parser("table", help="reconstruction metrics beside AoLP errors")
