@@ -109,3 +109,17 @@ def test_resume_after_ctrl_c_recomputes_no_finished_cell(scenes, tmp_path, capsy
     assert len({r["pid"] for r in records}) == 2  # the finished ones by the first driver
     table = (out / "table.md").read_text()
     assert table.count("| sphere | tpmvs | small |") == 3 and "failed" not in table
+
+
+def test_scene_without_ground_truth_is_reconstructed_not_evaluated(scenes, tmp_path):
+    import shutil
+
+    shutil.copytree(scenes / "sphere", tmp_path / "capture")
+    shutil.rmtree(tmp_path / "capture" / "gt")  # a real capture has no ground truth
+    out = tmp_path / "out"
+    assert main(["batch", str(tmp_path / "capture"), str(out), *TINY]) == 0
+    run = out / "runs" / "capture" / "tpmvs-small-s0"
+    record = read_record(run)
+    assert record["status"] == "done" and record["metrics"] is None and record["steps"] == 3
+    assert (run / "mesh.ply").is_file() and not (run / "metrics.json").exists()
+    assert "| capture | tpmvs | small | 0 | done | – |" in (out / "table.md").read_text()
