@@ -31,12 +31,19 @@ from tpmvs.simulate import Sensor, SimConfig, load_object, simulate_scene
 
 SPOT = Path(__file__).resolve().parents[2] / "shared" / "data" / "meshes" / "spot.obj"
 
-SETUPS = {  # name: (raw sensor W, H, mosaic, demosaic)
-    "rotating 320x256": (320, 256, False, "superpixel"),
-    "mosaic 640x512 superpixel -> 320x256": (640, 512, True, "superpixel"),
-    "mosaic 640x512 bilinear -> 640x512": (640, 512, True, "bilinear"),
-    "mosaic 320x256 superpixel -> 160x128": (320, 256, True, "superpixel"),
-    "mosaic 320x256 bilinear -> 320x256": (320, 256, True, "bilinear"),
+SETUPS = {  # name: (raw sensor W, H, mosaic, demosaic, frames averaged)
+    "rotating 320x256": (320, 256, False, "superpixel", 1),
+    "mosaic 640x512 superpixel -> 320x256": (640, 512, True, "superpixel", 1),
+    "mosaic 640x512 superpixel, 4 frames (the rotating polarizer's time)": (
+        640,
+        512,
+        True,
+        "superpixel",
+        4,
+    ),
+    "mosaic 640x512 bilinear -> 640x512": (640, 512, True, "bilinear", 1),
+    "mosaic 320x256 superpixel -> 160x128": (320, 256, True, "superpixel", 1),
+    "mosaic 320x256 bilinear -> 320x256": (320, 256, True, "bilinear", 1),
 }
 
 
@@ -83,7 +90,9 @@ def run_aolp(args: argparse.Namespace) -> None:
     mesh = load_object(args.mesh, size_m=0.15)
     print("| setup | scene px | edge px/view | AoLP err edge mean / median (°) | interior |")
     print("| --- | --- | --- | --- | --- |")
-    for name, (w, h, mos, dem) in SETUPS.items():
+    for name, (w, h, mos, dem, n_avg) in SETUPS.items():
+        if n_avg > 1 and args.netd == 0:
+            continue  # averaging changes nothing without noise
         sensor = Sensor(width=w, height=h, pitch_um=12.0 * 320 / w)
         config = SimConfig(
             n_views=args.views,
@@ -91,6 +100,7 @@ def run_aolp(args: argparse.Namespace) -> None:
             netd_K=args.netd,
             thermal_mosaic=mos,
             mosaic_demosaic=dem,
+            n_average=n_avg,
         )
         scene = simulate_scene(mesh, None, config, progress=False)
         th = scene.thermal
