@@ -70,7 +70,13 @@ def init_ray(address: str | None, num_cpus: int | None = None, **kw: Any) -> boo
         return False
     opts: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, **kw}
     if address:
-        ray.init(address=address, **opts)
+        try:
+            ray.init(address=address, **opts)
+        except (ConnectionError, ValueError) as e:
+            raise TpmvsError(
+                f"--address {address}: cannot join a Ray cluster there ({one_line(e)}); "
+                "start one with `ray start --head`, or leave --address out"
+            ) from e
     else:
         ray.init(num_cpus=num_cpus, **opts)
     return True
