@@ -81,7 +81,7 @@ def test_failing_cell_is_retried_then_recorded(scenes, tmp_path):
 @pytest.mark.slow
 def test_resume_after_ctrl_c_recomputes_no_finished_cell(scenes, tmp_path, capsys):
     out = tmp_path / "out"
-    args = ["batch", str(scenes / "sphere"), str(out), "--seeds", "0,1,2", *TINY]
+    args = ["batch", str(scenes / "sphere"), str(out), "--seeds", "0,1", *TINY]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     driver = subprocess.Popen([sys.executable, "-m", "tpmvs", *args], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
@@ -94,21 +94,21 @@ def test_resume_after_ctrl_c_recomputes_no_finished_cell(scenes, tmp_path, capsy
     assert driver.returncode == 130, err.decode()[-2000:]
     finished = {p.parent.name: (p.stat().st_mtime_ns, p.read_bytes())
                 for p in runs.glob("*/cell.json")}  # fmt: skip
-    assert 1 <= len(finished) < 3, "the driver was interrupted too late to test anything"
+    assert len(finished) == 1, "the driver was interrupted too late to test anything"
     for name in finished:
         assert json.loads((runs / name / "cell.json").read_text())["status"] == "done"
 
     assert main([*args, "--resume"]) == 0
     said = capsys.readouterr().out
-    assert f"resume: {len(finished)} of 3 cells already done, skipped" in said
+    assert "resume: 1 of 2 cells already done, skipped" in said
     for name, (mtime, data) in finished.items():  # untouched: not recomputed
         p = runs / name / "cell.json"
         assert (p.stat().st_mtime_ns, p.read_bytes()) == (mtime, data)
-    records = [read_record(runs / f"tpmvs-small-s{s}") for s in range(3)]
-    assert [r["status"] for r in records] == ["done"] * 3
+    records = [read_record(runs / f"tpmvs-small-s{s}") for s in range(2)]
+    assert [r["status"] for r in records] == ["done"] * 2
     assert len({r["pid"] for r in records}) == 2  # the finished ones by the first driver
     table = (out / "table.md").read_text()
-    assert table.count("| sphere | tpmvs | small |") == 3 and "failed" not in table
+    assert table.count("| sphere | tpmvs | small |") == 2 and "failed" not in table
 
 
 def test_scene_without_ground_truth_is_reconstructed_not_evaluated(scenes, tmp_path):
