@@ -357,10 +357,37 @@ def test_ingest_learns_counts_to_radiance_from_references(tmp_path):
     assert r["gain"] == pytest.approx(a, rel=1e-9) and r["offset"] == pytest.approx(b, abs=1e-7)
     m = _modality({"image_units": "counts", "radiometry": r}, np.zeros((1, 12, 16, 3)))
     assert scene_radiometry(m).gain == pytest.approx(a)
-    with pytest.raises(SceneError, match="capture.json.*different temperatures"):
+    with pytest.raises(SceneError, match=r"capture\.json.*different temperatures"):
         learn_radiometry(
             {"references": [entry["references"][1]] * 2}, img, masks, tmp_path / "capture.json"
         )
     with pytest.raises(SceneError, match="not inside"):
         bad = {"references": [{"region": [0, 0, 99, 5], "t_K": 300.0}, entry["references"][1]]}
         learn_radiometry(bad, img, masks, tmp_path / "capture.json")
+
+
+def test_counts_scene_reads_radiance_through_its_encoding(tmp_path):
+    """A scene written as 14-bit counts (scene.json encoding gain) measures as the
+    float scene does, up to the quantisation (a step of ≈ 6 mK)."""
+    from tpmvs.data.io import load_scene
+    from tpmvs.simulate import SimConfig, simulate_scene
+    from tpmvs.simulate.config import Sensor
+    from tpmvs.thermography import measure
+
+    mesh = trimesh.creation.icosphere(subdivisions=3, radius=0.05)
+    cfg = SimConfig(
+        n_views=8,
+        sensor=Sensor(width=96, height=80, focal_mm=4.5),
+        netd_K=0.0,
+        counts14=True,
+        eta=1.6,
+    )
+    simulate_scene(mesh, tmp_path / "c", cfg)
+    scene = load_scene(tmp_path / "c", modalities=("thermal",))
+    assert scene.meta["modalities"]["thermal"]["encoding"]["dtype"] == "uint16"
+    gt = trimesh.load(tmp_path / "c" / "gt" / "mesh.ply", process=False)
+    res, rad, _ = measure(gt, scene, ThermographyConfig())
+    seen = res.n_views > 0
+    assert rad.absolute
+    assert np.abs(res.temperature_K[seen] - cfg.t_object_K).mean() < 0.02
+    assert np.abs(res.eta[seen] - 1.6).mean() < 0.005
