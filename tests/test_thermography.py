@@ -391,3 +391,25 @@ def test_counts_scene_reads_radiance_through_its_encoding(tmp_path):
     assert rad.absolute
     assert np.abs(res.temperature_K[seen] - cfg.t_object_K).mean() < 0.02
     assert np.abs(res.eta[seen] - 1.6).mean() < 0.005
+
+
+def test_without_radiometry_eta_still_measured_and_output_says_so(sphere_scene, tmp_path):
+    """Values of unknown gain and offset: η is unchanged (the DoLP does not depend on
+    them); the summary says the temperature is relative."""
+    from tpmvs.data.io import load_scene
+    from tpmvs.thermography import measure
+    from tpmvs.thermography.outputs import write_outputs
+
+    scene = load_scene(sphere_scene, modalities=("thermal",))
+    th = scene.thermal
+    th.stokes = th.stokes * 37.0 + np.array([500.0, 0.0, 0.0], np.float32)  # counts
+    th.images = None  # the noise then comes from the background
+    th.meta = {"image_units": "counts"}
+    gt = trimesh.load(sphere_scene / "gt" / "mesh.ply", process=False)
+    cfg = ThermographyConfig()
+    res, rad, info = measure(gt, scene, cfg)
+    seen = res.n_views > 0
+    assert not rad.absolute
+    assert np.abs(res.eta[seen] - ETA).max() < 1e-3
+    s = write_outputs(tmp_path / "th", gt, scene, res, rad, info, cfg, renders=False)
+    assert s["absolute"] is False and "relative temperature only" in s["note"]
