@@ -93,3 +93,14 @@ def test_error_ply_round_trips_through_trimesh(tmp_path):
     assert np.array_equal(data["views"], vertex["views"])
     assert np.allclose(back.vertices, gt.vertices)
     assert len(back.visual.vertex_colors) == len(gt.vertices)
+
+
+def test_curvature_merges_vertices_split_at_seams():
+    sphere = _sphere(0.7, 3)
+    split = trimesh.Trimesh(
+        sphere.triangles.reshape(-1, 3),
+        np.arange(3 * len(sphere.faces)).reshape(-1, 3),
+        process=False,
+    )
+    k = vertex_curvature(split)  # one vertex per face corner, as in an OBJ with UV seams
+    np.testing.assert_allclose(k, vertex_curvature(sphere)[sphere.faces.reshape(-1)], rtol=1e-9)

@@ -109,7 +109,13 @@ def views_seeing(
 def vertex_curvature(mesh: trimesh.Trimesh) -> np.ndarray:
     """``(V,)`` curvature magnitude per vertex: the mean over its edges of
     ``|n_a − n_b| / |x_a − x_b|`` (vertex normals). Exactly ``1/r`` on a sphere of
-    radius ``r`` whose vertex normals are radial; 0 on a plane."""
+    radius ``r`` whose vertex normals are radial; 0 on a plane. Vertices at the same
+    position (a mesh split at texture seams) are merged first."""
+    uniq, inv = np.unique(np.asarray(mesh.vertices), axis=0, return_inverse=True)
+    inv = inv.reshape(-1)
+    if len(uniq) < len(mesh.vertices):
+        merged = trimesh.Trimesh(uniq, inv[mesh.faces], process=False)
+        return vertex_curvature(merged)[inv]
     e = mesh.edges_unique
     n = np.asarray(mesh.vertex_normals)
     x = np.asarray(mesh.vertices)
