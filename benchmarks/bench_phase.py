@@ -43,14 +43,40 @@ def agreement(aolp: np.ndarray, phi: np.ndarray, ok: np.ndarray, w: np.ndarray) 
     return float((w[ok] * good[ok]).sum() / max(w[ok].sum(), 1e-12))
 
 
+TILT_DEG = 10.0
+
+
+def latent_aolp(scene, ok: np.ndarray, seed: int = 0) -> np.ndarray:
+    """AoLP after the ``latent`` choice (prior: ``pixel``) with the ground-truth normal
+    tilted by ``TILT_DEG`` in a random direction, as a current estimate would be."""
+    from tpmvs.recon import phase as ph
+
+    m = scene.thermal
+    prior = ph.flip_aolp(m.aolp, ph.phase_signs(m.stokes, m.masks, "pixel"))
+    out = prior.copy()
+    g = torch.Generator().manual_seed(seed)
+    R = torch.as_tensor(m.R, dtype=torch.float64)
+    for i in range(m.n_views):
+        n = torch.as_tensor(scene.gt.thermal_normals[i][ok[i]], dtype=torch.float64)
+        side = torch.randn(n.shape, generator=g, dtype=n.dtype)
+        side = torch.nn.functional.normalize(torch.cross(side, n, dim=1), dim=1)
+        t = np.radians(TILT_DEG)
+        n_est = n * np.cos(t) + side * np.sin(t)
+        a = torch.as_tensor(prior[i][ok[i]], dtype=n.dtype)[:, None]
+        flip = ph.latent_choice(n_est, a, R[i : i + 1])[:, 0].numpy()
+        out[i][ok[i]] = ph.flip_aolp(prior[i][ok[i]], np.where(flip, -1, 1))
+    return out
+
+
 def decide(paths: list[str]) -> None:
     from tpmvs.data.io import load_scene
     from tpmvs.recon import phase as ph
     from tpmvs.recon import reliability as rel
 
     modes = ("emission", "scene", "pixel")
-    print("| scene | " + " | ".join(modes) + " | informative share | contrast (σ) | warning |")
-    print("|---" * (len(modes) + 4) + "|")
+    cols = (*modes, f"latent (normal off by {TILT_DEG:.0f}°)")
+    print("| scene | " + " | ".join(cols) + " | informative share | contrast (σ) | warning |")
+    print("|---" * (len(cols) + 4) + "|")
     for path in paths:
         scene = load_scene(path, modalities=("thermal",))
         m = scene.thermal
@@ -65,6 +91,7 @@ def decide(paths: list[str]) -> None:
             signs = ph.phase_signs(m.stokes, m.masks, mode)
             dt = time.perf_counter() - t
             cells.append(f"{100 * agreement(ph.flip_aolp(m.aolp, signs), phi, ok, w):.1f} %")
+        cells.append(f"{100 * agreement(latent_aolp(scene, ok), phi, ok, w):.1f} %")
         rep = ph.phase_report(m.stokes, m.masks, w, s0n)
         warn = "**yes**" if rep["warning"] else "no"
         print(

@@ -136,6 +136,17 @@ def test_latent_loss_matches_the_references_at_its_limits():
     assert float(free) == pytest.approx(float(amb), rel=1e-12) and 0 < float(share) < 1
 
 
+def test_pixel_rule_leaves_a_warm_object_untouched(warm):
+    """On a warm object in a uniform room ``pixel`` is ``emission`` bit for bit (the
+    fast preset's results on warm objects do not change)."""
+    m = dataclasses.replace(warm.thermal)
+    noisy = render(t_object_K=318.15, netd_K=0.04).thermal
+    for mod in (m, noisy):
+        signs = ph.phase_signs(mod.stokes, mod.masks, "pixel")
+        assert (signs == 1).all()
+        assert np.array_equal(ph.flip_aolp(mod.aolp, signs), mod.aolp)
+
+
 def test_flip_is_a_quarter_turn_and_its_own_inverse():
     a = np.linspace(0, np.pi, 7, endpoint=False)
     s = -np.ones_like(a)
@@ -203,5 +214,18 @@ def test_reconstruct_writes_the_report_and_no_nan(tmp_path):
 
 def test_presets_keep_the_paper_phase():
     assert preset("paper").phase == "emission"
+    assert preset("fast").phase == "pixel"
     with pytest.raises(InputError, match="phase"):
         ph.check_mode("reflection")
+
+
+@pytest.mark.parametrize(
+    ("key", "value"), [("phase", "reflection"), ("phase_margin", -0.1), ("phase_latent_start", 2)]
+)
+def test_bad_phase_options_are_refused_by_name(key, value, warm):
+    from tpmvs.recon.methods import TSCMethod
+    from tpmvs.render.views import ViewSet
+
+    views = ViewSet.from_modality(warm.thermal, torch.device("cpu"))
+    with pytest.raises(InputError, match=key):
+        TSCMethod().prepare(warm.thermal, views, preset("fast").replace(**{key: value}))

@@ -247,6 +247,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     visibility="depth",
     depth_every=25,
     tsc_weighting="reliability",
+    phase="pixel",  # cold objects, temperature gradients; warm ones unchanged (phase.md)
     trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
     vis=VisibilityConfig(n_steps=16),
     mesh_resolution=256,

@@ -116,6 +116,12 @@ class TSCMethod(Method):
         self.phase_margin = float(config.phase_margin)
         self.phase_latent_start = float(config.phase_latent_start)
         self.progress, self.flip_share = 0.0, None
+        if not self.phase_margin >= 0:
+            raise InputError("phase_margin", f"must be >= 0, got {config.phase_margin!r}")
+        if not 0 <= self.phase_latent_start <= 1:
+            raise InputError(
+                "phase_latent_start", f"must be in [0, 1], got {config.phase_latent_start!r}"
+            )
         if self.phase_mode != "emission" and modality.stokes is None:
             raise InputError(
                 "phase", f"phase={self.phase_mode!r} needs Stokes images; use phase=emission"

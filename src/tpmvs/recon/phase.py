@@ -65,7 +65,8 @@ def background_radiance(s0: np.ndarray, masks: np.ndarray) -> float | None:
 
 
 def phase_signs(stokes: np.ndarray, masks: np.ndarray, mode: str) -> np.ndarray:
-    """``(V, H, W)`` float32 phase prior: +1 emission-dominated, −1 reflection-dominated.
+    """``(V, H, W)`` float32 phase prior: +1 emission-dominated, −1 reflection-dominated
+    (background pixels keep +1: their AoLP is not used).
 
     Args:
         stokes: ``(V, H, W, 3)`` measured Stokes (only ``s0`` is read).
@@ -91,9 +92,9 @@ def phase_signs(stokes: np.ndarray, masks: np.ndarray, mode: str) -> np.ndarray:
     if mode == "scene":
         obj = contrast[masks]
         if obj.size and np.median(obj) < 0:
-            signs[:] = -1
+            signs[masks] = -1
         return signs
-    signs[contrast < 0] = -1
+    signs[masks & (contrast < 0)] = -1
     return signs
 
 
