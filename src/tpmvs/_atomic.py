@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from tpmvs.errors import SceneError
+from tpmvs.errors import SceneError, WriteError
 
 FILE_MODE = 0o644
 """Permissions of written files (``mkstemp`` alone would make them private, 0600)."""
@@ -74,14 +74,14 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
             suffix=path.suffix if suffix is None else suffix,
         )
     except OSError as e:
-        raise SceneError(path, f"cannot be written ({e.strerror or e})") from e
+        raise WriteError(path, f"cannot be written ({e.strerror or e})") from e
     os.close(fd)
     tmp = Path(name)
     try:
         yield tmp
     except OSError as e:  # a full disk, a file-size limit: the destination is untouched
         tmp.unlink(missing_ok=True)
-        raise SceneError(path, f"cannot be written ({e.strerror or e})") from e
+        raise WriteError(path, f"cannot be written ({e.strerror or e})") from e
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -90,7 +90,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         os.replace(tmp, path)
     except OSError as e:
         tmp.unlink(missing_ok=True)
-        raise SceneError(path, f"cannot be written ({e.strerror or e})") from e
+        raise WriteError(path, f"cannot be written ({e.strerror or e})") from e
 
 
 def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> Path:

@@ -39,3 +39,11 @@ class SceneError(TpmvsError):
         self.path = Path(path)
         self.fault = fault
         super().__init__(f"{self.path}: {fault}")
+
+
+class WriteError(SceneError, OSError):
+    """A file or folder could not be written (a full disk, a file-size limit).
+
+    A :class:`SceneError` naming the destination, and an :class:`OSError` too,
+    so that code catching operating-system faults still catches it.
+    """

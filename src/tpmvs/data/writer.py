@@ -23,7 +23,7 @@ from tqdm import tqdm
 from tpmvs._atomic import make_parent, to_jsonable
 from tpmvs.data import layout as L
 from tpmvs.data.types import FORMAT, Modality, Scene
-from tpmvs.errors import InputError, SceneError
+from tpmvs.errors import InputError, SceneError, WriteError
 
 
 def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
@@ -68,7 +68,7 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
         _swap_into_place(tmp, path)
     except OSError as e:  # a full disk, a file-size limit: nothing appears at path
         shutil.rmtree(tmp, ignore_errors=True)
-        raise SceneError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
+        raise WriteError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -112,7 +112,7 @@ def staged_folder(path: str | Path) -> Iterator[Path]:
         yield base / path.name
         _swap_into_place(base / path.name, path)
     except OSError as e:
-        raise SceneError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
+        raise WriteError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
     finally:
         shutil.rmtree(base, ignore_errors=True)
 
