@@ -131,7 +131,6 @@ def thermography_errors(
                 "eta_median_error": float(np.median(e[ok]) - val),
             }
         )
-    T_part = []
     metrics = {
         "corrected": corr,
         "naive": nai,
@@ -142,7 +141,18 @@ def thermography_errors(
         "truth_transfer_distance": {"median": float(np.median(dist)), "max": float(dist.max())},
         "truth_range_K": [float(T_true.min()), float(T_true.max())],
     }
-    del T_part
+    if T_true.max() - T_true.min() > 1.0:  # a non-uniform truth: where it is warmer
+        warm = seen & (T_true > T_true.min() + 1.0)
+        metrics["warm_region"] = {
+            "vertices": int(warm.sum()),
+            "corrected_mae_K": float(np.nanmean(np.abs(T - T_true)[warm])),
+            "naive_mae_K": float(np.nanmean(np.abs(naive - T_true)[warm])),
+            "peak_true_K": float(T_true[seen].max()),
+            "peak_estimated_K": float(np.nanpercentile(T[seen], 99.9)),
+            "correlation": float(np.corrcoef(T[warm], T_true[warm])[0, 1])
+            if warm.sum() > 2
+            else None,
+        }
     return metrics, T_true, eta_true
 
 
@@ -172,7 +182,10 @@ def evaluate_thermography(
         cams = [scene.thermal.cameras[i] for i in pick_views(scene.thermal.n_views)]
         caster = MeshCaster(mesh)
         err = props["temperature_K"] - T_true
-        lim = float(np.nanpercentile(np.abs(err), 99)) if np.isfinite(err).any() else 1.0
+        nerr = props["temperature_naive_K"] - T_true
+        # one scale for both error maps, so that they compare at a glance
+        both = np.abs(np.concatenate([err, nerr]))
+        lim = float(np.nanpercentile(both, 99)) if np.isfinite(both).any() else 1.0
         lim = max(lim, 0.1)
         render_figure(
             th_dir / "temperature_error.png",
@@ -182,7 +195,7 @@ def evaluate_thermography(
             -lim,
             lim,
             "estimate - truth (K)",
-            "temperature error",
+            "temperature error (angle- and η-corrected)",
             cmap="coolwarm",
             caster=caster,
         )
@@ -199,16 +212,15 @@ def evaluate_thermography(
             "ground truth",
             caster=caster,
         )
-        nerr = props["temperature_naive_K"] - T_true
         render_figure(
             th_dir / "temperature_naive_error.png",
             mesh,
             cams,
             nerr,
-            -lim * 4,
-            lim * 4,
+            -lim,
+            lim,
             "naive - truth (K)",
-            "naive 2D answer: error",
+            "naive 2D answer (constant emissivity): error",
             cmap="coolwarm",
             caster=caster,
         )
