@@ -201,6 +201,11 @@ def evaluate_thermography(
         )
         lo, hi = float(np.min(T_true)), float(np.max(T_true))
         lo, hi = (lo - 0.5, hi + 0.5) if hi - lo < 1 else (lo, hi)
+        summary = th_dir / "summary.json"
+        if summary.exists():  # the estimate's colour range, so that the two compare
+            rng = read_json(summary).get("colour_range_K")
+            if isinstance(rng, list) and len(rng) == 2:
+                lo, hi = float(rng[0]), float(rng[1])
         render_figure(
             th_dir / "temperature_truth.png",
             mesh,
