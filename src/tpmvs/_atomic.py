@@ -79,6 +79,9 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     tmp = Path(name)
     try:
         yield tmp
+    except WriteError:
+        tmp.unlink(missing_ok=True)
+        raise
     except OSError as e:  # a full disk, a file-size limit: the destination is untouched
         tmp.unlink(missing_ok=True)
         raise WriteError(path, f"cannot be written ({e.strerror or e})") from e

@@ -66,6 +66,9 @@ def write_scene(path: str | Path, scene: Scene, gt_mesh: Any = None) -> Path:
         meta["format"] = FORMAT
         (tmp / "scene.json").write_text(json.dumps(to_jsonable(meta), indent=2) + "\n")
         _swap_into_place(tmp, path)
+    except WriteError:  # already names the file
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
     except OSError as e:  # a full disk, a file-size limit: nothing appears at path
         shutil.rmtree(tmp, ignore_errors=True)
         raise WriteError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
@@ -111,6 +114,8 @@ def staged_folder(path: str | Path) -> Iterator[Path]:
     try:
         yield base / path.name
         _swap_into_place(base / path.name, path)
+    except WriteError as e:  # from a writer inside: name the folder, not the staging one
+        raise WriteError(path, e.fault) from e
     except OSError as e:
         raise WriteError(path, f"cannot be written ({_os_fault(e)}); left unchanged") from e
     finally:
