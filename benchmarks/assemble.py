@@ -15,7 +15,23 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-ORDER = ["demo", "simulate", "visible", "scene-io", "recon", "fast", "compare", "capture"]
+ORDER = [
+    "demo",
+    "simulate",
+    "visible",
+    "scene-io",
+    "recon",
+    "fast",
+    "compare",
+    "capture",
+    "suite",
+    "phase",
+    "materials",
+    "mosaic",
+    "thermography",
+    "scale",
+    "hardening",
+]
 
 
 def demote(text: str) -> str:
@@ -32,6 +48,10 @@ def demote(text: str) -> str:
 
 def main() -> int:
     parts = [(RESULTS / "_head.md").read_text().strip() + "\n"]
+    missing = [n for n in ORDER if not (RESULTS / f"{n}.md").is_file()]
+    if missing:
+        print(f"assemble: no benchmarks/results/{{{','.join(missing)}}}.md", file=sys.stderr)
+        return 1
     for name in ORDER:
         text = (RESULTS / f"{name}.md").read_text().replace("../../docs/figures/", "docs/figures/")
         parts.append(f"<!-- from benchmarks/results/{name}.md -->\n" + demote(text).strip() + "\n")
