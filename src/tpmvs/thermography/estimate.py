@@ -71,6 +71,9 @@ class ThermographyConfig:
     """Emissivity of the naive 2D answer (normal incidence of η = 1.5)."""
     band_m: tuple[float, float] = LWIR_BAND
     """Sensor band, metres (set from the scene's radiometry)."""
+    tol: float = 1e-6
+    """Stop once no η moves by more than this and no radiance by more than this
+    fraction (≈ 0.1 mK) in an iteration."""
     damping: float = 1e-3
     """Levenberg damping, relative to each vertex's Gauss–Newton diagonal."""
 
@@ -276,7 +279,7 @@ def estimate_temperature_eta(
         L = np.maximum(np.where(seen, L + dL, L), 1e-6)
         eta = np.clip(np.where(seen, eta + de, eta), *ETA_BOUNDS)
         step = max(np.abs(de[seen]).max(initial=0), (np.abs(dL[seen]) / L[seen]).max(initial=0))
-        if step < 1e-10:
+        if step < cfg.tol:
             break
 
     # final residuals, uncertainty (each vertex's 2x2 block, prior included), naive
@@ -432,6 +435,6 @@ def _solve_sparse(A, g, lap, wL, wE, L, eta, seen, damping):
         return np.einsum("vij,vj->vi", Binv, r.reshape(V, 2)).reshape(-1)
 
     pre = spla.LinearOperator(M.shape, matvec=precond, dtype=np.float64)
-    d, _ = spla.cg(M, rhs, M=pre, rtol=1e-10, atol=0.0, maxiter=1000)
+    d, _ = spla.cg(M, rhs, M=pre, rtol=1e-8, atol=0.0, maxiter=1000)
     d = np.where(np.isfinite(d), d, 0.0)
     return d[0::2], d[1::2]
