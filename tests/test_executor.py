@@ -19,7 +19,7 @@ from tpmvs.errors import InputError, SceneError, TpmvsError
 from tpmvs.executor import Cell, read_record, run_grid
 from tpmvs.recon.config import preset
 
-TINY = ["--presets", "small", "--set", "epochs=1", "--set", "steps_per_epoch=3",
+TINY = ["--presets", "small", "--set", "epochs=1", "--set", "steps_per_epoch=3", "--no-regions",
         "--set", "batch_pixels=128", "--set", "eikonal_points=64", "--set", "mesh_resolution=32",
         "--eval-points", "2000", "--threads", "1", "--no-progress"]  # fmt: skip
 """A few steps of the small preset: seconds per cell."""

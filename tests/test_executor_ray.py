@@ -58,7 +58,7 @@ def cells(scenes, out, with_bad=False):
                                   cpu_threads=1)  # fmt: skip
     names = ("sphere", "vase", "bad") if with_bad else ("sphere", "vase")
     return [Cell(f"{s}/{m}", str(scenes / s), str(out / s / m), cfg.replace(method=m).to_dict(),
-                 {"scene": s, "method": m}, eval_points=2000)
+                 {"scene": s, "method": m}, eval_points=2000, regions=False)
             for s in names for m in METHODS]  # fmt: skip
 
 
@@ -135,7 +135,7 @@ def test_batch_command_on_ray_gives_the_same_row(cluster, scenes, local_records,
     rc = main(["batch", str(scenes / "sphere"), str(out), "--executor", "ray",
                "--presets", "small", "--set", "epochs=1", "--set", "steps_per_epoch=3",
                "--set", "batch_pixels=128", "--set", "eikonal_points=64",
-               "--set", "mesh_resolution=32", "--eval-points", "2000",
+               "--set", "mesh_resolution=32", "--eval-points", "2000", "--no-regions",
                "--no-progress"])  # fmt: skip
     assert rc == 0
     assert "| sphere | tpmvs | small | 0 | done |" in (out / "table.md").read_text()

@@ -92,6 +92,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=50_000,
         help="surface samples per mesh for the Chamfer distance (scenes with gt/ only)",
     )
+    p.add_argument(
+        "--no-regions",
+        action="store_true",
+        help="skip the per-region diagnostics of the evaluation (eval/; ~30 s per fast cell)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     add_executor_options(p)
     p.set_defaults(func=run)
@@ -151,7 +156,8 @@ def build_cells(args: argparse.Namespace, scenes: list[Path], out: Path) -> list
                     labels = {"scene": scene.name, "method": method, "preset": name, "seed": seed}
                     run_dir = str((out / "runs" / key).resolve())
                     cells.append(Cell(key, str(scene.resolve()), run_dir, cfg.to_dict(), labels,
-                                      eval_points=args.eval_points, eval_seed=seed))  # fmt: skip
+                                      eval_points=args.eval_points, eval_seed=seed,
+                                      regions=not args.no_regions))  # fmt: skip
     return cells
 
 

@@ -50,6 +50,8 @@ class Cell:
         evaluate: evaluate against ``gt/mesh.ply`` (skipped when the scene has none).
         eval_points: surface samples per mesh for the Chamfer distance.
         eval_seed: seed of the evaluation's sampling.
+        regions: also the per-region diagnostics of ``evaluate_run`` (``eval/``;
+            tens of seconds per cell).
     """
 
     key: str
@@ -60,6 +62,7 @@ class Cell:
     evaluate: bool = True
     eval_points: int = 50_000
     eval_seed: int = 0
+    regions: bool = True
 
 
 def _sibling(run_dir: Path, what: str) -> Path:
@@ -212,7 +215,7 @@ def _train_and_evaluate(cell: Cell, stage: Path, cpu_threads: int | None) -> dic
     }
     if cell.evaluate and scene.gt is not None and scene.gt.mesh_path is not None:
         m = evaluate_run(stage, scene, n_points=cell.eval_points, seed=cell.eval_seed,
-                         error_maps=False, progress=False)  # fmt: skip
+                         error_maps=False, progress=False, regions=cell.regions)  # fmt: skip
         m["mesh"] = str(Path(cell.run_dir) / "mesh.ply")  # where it is once swapped into place
         write_json(stage / "metrics.json", {**m, "train_s": train_s})
         out["metrics"] = {k: v for k, v in m.items() if not isinstance(v, (list, dict))}
