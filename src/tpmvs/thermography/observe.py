@@ -194,7 +194,7 @@ def observe(
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     normals = np.asarray(mesh.vertex_normals, dtype=np.float64)
     pts = torch.as_tensor((verts - views.offset) / views.scale)
-    nrm = torch.as_tensor(normals)
+    nrm = torch.as_tensor(np.array(normals))
     maps = mesh_depth_maps(caster, views, modality)
     vis = depth_visibility(pts, views, maps, normals=nrm).numpy()
     uv_all, _ = views.project(pts)
