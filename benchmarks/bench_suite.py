@@ -156,7 +156,9 @@ def remesh(scene, cfg, source: Path, out: Path):
     run.load(load_checkpoint(source / "checkpoints" / "latest.pt", torch.device("cpu")))
     out.mkdir(parents=True, exist_ok=True)
     _finish(run, out, cfg)
-    return SimpleNamespace(steps=run.step), json.loads((source / "row.json").read_text())
+    return SimpleNamespace(steps=run.step, train_s=float("nan")), json.loads(
+        (source / "row.json").read_text()
+    )
 
 
 COLUMNS = (
