@@ -193,6 +193,8 @@ def read_cameras(
             cams.append(Camera.from_world_mat(arrays[f"world_mat_{i}"], w, h))
         except InputError as e:
             rep.error(p, f"world_mat_{i}: {e.fault}")
+        except (np.linalg.LinAlgError, ValueError, OverflowError) as e:  # e.g. 1e253 entries
+            rep.error(p, f"world_mat_{i}: not a usable camera matrix ({e})")
         s = arrays.get(f"scale_mat_{i}")
         if s is None:
             rep.error(p, f"has no scale_mat_{i}")
