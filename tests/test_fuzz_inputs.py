@@ -185,6 +185,29 @@ def test_a_pickled_object_array_in_cameras_npz_is_refused(scene_root):
         p.write_bytes(good)
 
 
+def test_found_by_the_fuzz_cameras_npz(scene_root):
+    """Matrices the fuzz once turned into NumPy tracebacks: strings, complex
+    numbers, and a matrix too extreme to decompose (LinAlgError)."""
+    p = scene_root / "thermal" / "cameras.npz"
+    good = p.read_bytes()
+    huge = np.zeros((4, 4))
+    huge[0, 0], huge[0, 2], huge[1, 0], huge[2, 1] = 2.25e15, 0.25, 1.03e253, 6.97e55
+    try:
+        for bad, match in (
+            (np.full((4, 4), "a"), "world_mat_0 must hold real numbers"),
+            (np.eye(4) * (1 + 1j), "world_mat_0 must hold real numbers"),
+            (huge, "world_mat_0: (not a usable camera matrix|its left 3x3 block is singular)"),
+        ):
+            with np.load(io.BytesIO(good)) as z:
+                cams = {k: z[k] for k in z.files}
+            cams["world_mat_0"] = bad
+            np.savez(p, **cams)
+            with pytest.raises(SceneError, match=match):
+                load_scene(scene_root)
+    finally:
+        p.write_bytes(good)
+
+
 # ------------------------------------------------------------------ capture.json
 
 
