@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from tpmvs._atomic import atomic_write_text
+from tpmvs._lock import locks_folder
 from tpmvs.errors import InputError
 from tpmvs.evaluate.report import write_json
 
@@ -257,6 +258,7 @@ def _record_row(obj: BenchObject, method: str, cfg: Any, rec: dict, run_dir: Pat
             "error": rec.get("error") or ""}  # fmt: skip
 
 
+@locks_folder("out")
 def run_benchmark(
     objects: list[str],
     methods: list[str],
