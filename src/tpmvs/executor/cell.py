@@ -14,7 +14,6 @@ the workers.
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import shutil
 import socket
@@ -25,6 +24,8 @@ from pathlib import Path
 from typing import Any
 
 from tpmvs._atomic import atomic_write_json, atomic_write_text
+from tpmvs._lock import folder_lock
+from tpmvs._safe_json import read_json
 from tpmvs.errors import TpmvsError
 
 RECORD = "cell.json"
@@ -96,8 +97,8 @@ def read_record(run_dir: str | Path) -> dict[str, Any] | None:
     run_dir = Path(run_dir)
     for name in (RECORD, "metrics.json"):
         try:
-            d = json.loads((run_dir / name).read_text())
-        except (OSError, ValueError):
+            d = read_json(run_dir / name)
+        except (OSError, ValueError, TpmvsError):
             continue
         if name == RECORD and isinstance(d, dict) and d.get("status") in ("done", "failed"):
             return d
@@ -121,13 +122,14 @@ def write_failed(cell: Cell, error: str) -> dict[str, Any]:
     """Record a cell that never reported (its worker died every attempt), keeping
     the log of its last attempt when there is one. Returns the record."""
     run_dir = Path(cell.run_dir)
-    stage = _sibling(run_dir, "partial")
-    stage.mkdir(parents=True, exist_ok=True)
-    with open(stage / LOG, "a") as f:
-        f.write(f"\n[driver] {error}\n")
-    record = _record(cell, "failed", error=error, attempt=attempts(run_dir))
-    atomic_write_json(stage / RECORD, record)
-    _swap_into_place(stage, run_dir)
+    with folder_lock(run_dir):  # the staging folder is fixed: one writer per cell
+        stage = _sibling(run_dir, "partial")
+        stage.mkdir(parents=True, exist_ok=True)
+        with open(stage / LOG, "a") as f:
+            f.write(f"\n[driver] {error}\n")
+        record = _record(cell, "failed", error=error, attempt=attempts(run_dir))
+        atomic_write_json(stage / RECORD, record)
+        _swap_into_place(stage, run_dir)
     return record
 
 
@@ -160,6 +162,11 @@ def run_cell(cell: Cell, cpu_threads: int | None = None) -> dict[str, Any]:
         CellFailed: when the cell raised; its record (``failed``, one-line error)
             and its log, with the traceback, are in the run folder.
     """
+    with folder_lock(cell.run_dir):  # two drivers on one cell: the second gets a clear error
+        return _run_cell_locked(cell, cpu_threads)
+
+
+def _run_cell_locked(cell: Cell, cpu_threads: int | None) -> dict[str, Any]:
     run_dir = Path(cell.run_dir)
     stage = _sibling(run_dir, "partial")
     shutil.rmtree(stage, ignore_errors=True)
@@ -205,7 +212,7 @@ def _train_and_evaluate(cell: Cell, stage: Path, cpu_threads: int | None) -> dic
         scene, stage, cfg, callback=lambda step, s, _f: print(f"[train] step {step} at {s:.1f} s")
     )
     train_s = time.perf_counter() - t
-    resolved = json.loads((stage / "config.json").read_text())
+    resolved = read_json(stage / "config.json")
     out: dict[str, Any] = {
         "steps": result.steps,
         "train_s": train_s,
