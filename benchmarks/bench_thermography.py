@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--variants-on", nargs="*", default=None, help="scenes for the variants (default: all)"
     )
+    ap.add_argument("--only", nargs="*", default=None, help="variant names to run (default: all)")
     ap.add_argument("--gt-only", action="store_true", help="only the ground-truth meshes")
     ap.add_argument("--recon-only", action="store_true", help="only the reconstructed meshes")
     args = ap.parse_args(argv)
@@ -93,6 +94,8 @@ def main(argv: list[str] | None = None) -> int:
         for which, mesh in meshes.items():
             wanted = args.variants and (args.variants_on is None or name in args.variants_on)
             variants = VARIANTS if wanted and which == "recon" else {"default": {}}
+            if args.only is not None:
+                variants = {k: v for k, v in variants.items() if k in args.only}
             for vname, over in variants.items():
                 cfg = replace(base, **over)
                 out = args.out / f"{name}_{which}_{vname.replace(' ', '_')}"
