@@ -90,9 +90,17 @@ def _sibling_tempdir(path: Path, tag: str) -> Path:
     """A new hidden folder ``.<name>.<tag>-XXXX`` beside ``path`` (same file system,
     so the final rename is atomic)."""
     try:
-        return Path(tempfile.mkdtemp(prefix=f".{path.name}.{tag}-", dir=path.parent))
+        tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{tag}-", dir=path.parent))
+        tmp.chmod(0o777 & ~_umask())  # mkdtemp makes 0700; a scene gets the user's usual mode
+        return tmp
     except OSError as e:
         raise SceneError(path, f"cannot be created ({e.strerror or e})") from e
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 @contextlib.contextmanager
