@@ -64,7 +64,8 @@ def test_benchmark_whole_path_tiny(tmp_path):
     cfgs = [json.loads((out / "runs" / "sphere" / m / "config.json").read_text())
             for m in ("tpmvs", "mvas", "idr")]  # fmt: skip
     for c in cfgs:
-        for k in ("method", "modality", "resolved_device", "total_steps", "steps_per_epoch"):
+        run_specific = ("method", "modality", "resolved_device", "total_steps", "steps_per_epoch")
+        for k in (*run_specific, "phase_report"):  # what the data say, not the budget
             c.pop(k, None)
     assert cfgs[0] == cfgs[1] == cfgs[2]
     table = (out / "table.md").read_text()
