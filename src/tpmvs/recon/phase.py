@@ -219,7 +219,7 @@ def phase_report(
                 f"the object is at almost the temperature of its surroundings{how}, and "
                 "where emission and reflection cancel the AoLP says nothing about the shape. "
                 "Warm or cool the object by several kelvin (or average more frames) and capture "
-                "again; the mesh of this run is mostly the silhouettes' (visual hull)."
+                "again; the shape of this run rests mostly on the silhouettes."
             )
     return out
 
