@@ -28,6 +28,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -157,9 +158,7 @@ class TSCMethod(Method):
             from tpmvs.recon import reliability as rel
 
             try:
-                sigma_i = rel.estimate_image_noise(
-                    modality.images, modality.angles_rad, modality.masks
-                )
+                sigma_i = image_noise(modality)
                 noise_s0 = rel.stokes_noise_std(sigma_i, modality.angles_rad)[0]
             except InputError:  # fewer than 4 angles, empty masks: no noise estimate
                 noise_s0 = None
@@ -207,6 +206,35 @@ class TSCMethod(Method):
         return {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
 
 
+MOSAIC_BACKGROUND_GAP_PX = 4
+"""Background pixels this far from every object pixel measure a mosaic sensor's noise."""
+
+
+def image_noise(modality) -> float:
+    """Per-image noise std of the modality's polarizer images, from the misfit of the
+    Stokes model (:func:`tpmvs.recon.reliability.estimate_image_noise`).
+
+    On the object of a rotating-polarizer capture the misfit is noise only. The four
+    sub-pixels of a mosaic (division-of-focal-plane) sensor see four different points,
+    so there the object's misfit also holds that instantaneous-field-of-view error,
+    about 10× the noise on a 45 °C object (benchmarks/results/mosaic.md); a scene whose
+    entry has a ``mosaic`` record takes the noise from the background pixels at least
+    :data:`MOSAIC_BACKGROUND_GAP_PX` away from the object, by the robust (median)
+    estimate, when 1000 or more of them exist.
+    """
+    from scipy.ndimage import binary_dilation
+
+    from tpmvs.recon import reliability as rel
+
+    images, angles, masks = modality.images, modality.angles_rad, modality.masks
+    if (modality.meta or {}).get("mosaic"):
+        grow = np.ones((1, 2 * MOSAIC_BACKGROUND_GAP_PX + 1, 2 * MOSAIC_BACKGROUND_GAP_PX + 1))
+        far = ~binary_dilation(np.asarray(masks, dtype=bool), structure=grow.astype(bool))
+        if far.sum() >= 1000:
+            return rel.estimate_image_noise(images, angles, far, robust=True)
+    return rel.estimate_image_noise(images, angles, masks)
+
+
 def reliability_maps(modality, views: ViewSet, noise: float | None) -> torch.Tensor:
     """``(V, H, W)`` TSC weights from ``tpmvs.recon.reliability.aolp_reliability``.
 
@@ -224,7 +252,7 @@ def reliability_maps(modality, views: ViewSet, noise: float | None) -> torch.Ten
                 "give it: the scene has no images at 4+ "
                 "polarizer angles to estimate the noise from",
             )
-        sigma_i = rel.estimate_image_noise(modality.images, modality.angles_rad, modality.masks)
+        sigma_i = image_noise(modality)
         noise = rel.stokes_noise_std(sigma_i, modality.angles_rad)[1]
     st = torch.as_tensor(modality.stokes, device=views.K.device, dtype=views.K.dtype)
     return rel.aolp_reliability(st, float(noise)).to(views.K.dtype)

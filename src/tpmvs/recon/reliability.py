@@ -40,13 +40,16 @@ def stokes_noise_std(image_noise_std: float, angles_rad) -> tuple[float, float]:
     return math.sqrt(cov[0, 0]), math.sqrt(0.5 * (cov[1, 1] + cov[2, 2]))
 
 
-def estimate_image_noise(images, angles_rad, mask=None) -> float:
+def estimate_image_noise(images, angles_rad, mask=None, robust: bool = False) -> float:
     """Estimate the per-image noise std from the misfit of the Stokes model.
 
     Args:
         images: ``(..., A)`` intensities at ``A ≥ 4`` polarizer angles (channels-last).
         angles_rad: ``(A,)`` polarizer angles, radians.
         mask: optional bool array of the leading shape; pixels used for the estimate.
+        robust: use the median of the per-pixel residual energy instead of its mean
+            (scaled by the median of χ² with ``A − 3`` degrees of freedom), so that a
+            minority of pixels with a misfit that is not noise (edges) is ignored.
 
     Returns:
         ``σ_I``: ``sqrt(mean residual² · A / (A − 3))`` over the chosen pixels, an
@@ -66,7 +69,12 @@ def estimate_image_noise(images, angles_rad, mask=None) -> float:
         raise InputError("mask", "selects no pixel")
     P = np.eye(n_a) - A @ np.linalg.pinv(A)  # projector onto the residual space
     r = I @ P.T
-    return math.sqrt((r**2).sum(-1).mean() / (n_a - 3))
+    energy = (r**2).sum(-1)  # σ² χ²(A − 3) per pixel for Gaussian noise
+    if robust:
+        from scipy.stats import chi2
+
+        return math.sqrt(float(np.median(energy)) / float(chi2.ppf(0.5, n_a - 3)))
+    return math.sqrt(energy.mean() / (n_a - 3))
 
 
 def aolp_resultant(rho: torch.Tensor) -> torch.Tensor:
