@@ -175,6 +175,8 @@ class Run:
         self.sampler.set_state(st["sampler"])
         torch.set_rng_state(st["torch_rng"])
         self.step = int(st["step"])
+        if hasattr(self.field, "set_step"):  # not in the state dict: the last step's levels
+            self.field.set_step(max(self.step - 1, 0))
 
     def lr_at(self, step: int) -> float:
         """Exponential decay to ``lr_final_factor`` after an optional linear warm-up."""
