@@ -29,6 +29,8 @@ METRICS = ("chamfer", "chamfer_rel", "normal_mae_deg", "normal_median_deg", "fsc
            "coverage")  # fmt: skip
 KILLED = "vase/idr"
 """The cell whose worker is killed during its first attempt."""
+EPOCHS = {KILLED: 20}
+"""The killed cell trains 60 steps, not 3: the killer must find it running on a busy box."""
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +59,8 @@ def cells(scenes, out, with_bad=False):
                                   eikonal_points=64, mesh_resolution=32, normal_maps=False,
                                   cpu_threads=1)  # fmt: skip
     names = ("sphere", "vase", "bad") if with_bad else ("sphere", "vase")
-    return [Cell(f"{s}/{m}", str(scenes / s), str(out / s / m), cfg.replace(method=m).to_dict(),
+    return [Cell(f"{s}/{m}", str(scenes / s), str(out / s / m),
+                 cfg.replace(method=m, epochs=EPOCHS.get(f"{s}/{m}", 1)).to_dict(),
                  {"scene": s, "method": m}, eval_points=2000, regions=False)
             for s in names for m in METHODS]  # fmt: skip
 
@@ -105,7 +108,8 @@ def test_ray_table_equals_local(local_records, ray_run):
         a, b = table_row(loc), table_row(rr)
         for k in METRICS:
             assert b[k] == pytest.approx(a[k], rel=1e-6, abs=1e-9), (loc["key"], k)
-        assert a["steps"] == b["steps"] == 3 and b["cpu_threads"] == 1
+        want = 3 * EPOCHS.get(loc["key"], 1)
+        assert a["steps"] == b["steps"] == want and b["cpu_threads"] == 1
 
 
 def test_ray_grid_survives_a_killed_worker_and_a_bad_scene(ray_run):
