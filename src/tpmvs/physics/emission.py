@@ -23,9 +23,7 @@ from tpmvs.physics._array import (
     coerce,
     is_complex,
     namespace,
-    stack,
 )
-from tpmvs.physics.fresnel import fresnel_rp, fresnel_rs
 from tpmvs.physics.planck import LWIR_BAND, band_radiance
 
 
@@ -120,11 +118,7 @@ def opaque_body_stokes(
     Returns:
         ``(..., 3)`` Stokes ``(s0, s1, s2)`` in W·m⁻²·sr⁻¹.
     """
+    from tpmvs.physics.phase import opaque_body_stokes_incident
+
     check_broadcast(theta=theta, eta=eta, T_K=T_K, T_env_K=T_env_K)
-    Rs, Rp = fresnel_rs(theta, eta), fresnel_rp(theta, eta)
-    L = band_radiance(T_K, *band)
-    L_env = band_radiance(T_env_K, *band)
-    eps_plus = 1.0 - 0.5 * (Rs + Rp)
-    s0 = eps_plus * L + 0.5 * (Rs + Rp) * L_env
-    s1 = 0.5 * (Rs - Rp) * (L - L_env)
-    return stack([s0, s1, namespace(s0).zeros_like(s0 * s1)], axis=-1)
+    return opaque_body_stokes_incident(theta, eta, T_K, band_radiance(T_env_K, *band), band)
