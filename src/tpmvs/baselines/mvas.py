@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import torch
 
-from tpmvs.recon.losses import projected_tangents
+from tpmvs.recon.losses import projected_tangents, weighted_view_mean
 from tpmvs.recon.methods import PixelBatch, Surface, TSCMethod
 
 
@@ -40,15 +40,7 @@ def ambiguous_tsc_loss(
     t1 = projected_tangents(aolp + torch.pi / 2, R).to(normals.dtype)
     e0 = torch.einsum("pc,pvc->pv", normals, t0) ** 2
     e1 = torch.einsum("pc,pvc->pv", normals, t1) ** 2
-    e = torch.minimum(e0, e1)
-    w = vis.to(normals.dtype)
-    if weights is not None:
-        w = w * weights.to(normals.dtype)
-    total = w.sum(1)
-    keep = total > 0
-    if not bool(keep.any()):
-        return normals.sum() * 0.0
-    return ((w * e).sum(1)[keep] / total[keep]).mean()
+    return weighted_view_mean(torch.minimum(e0, e1), vis, weights)
 
 
 class MVASMethod(TSCMethod):

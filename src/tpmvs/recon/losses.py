@@ -38,14 +38,31 @@ def tsc_loss(
         Scalar; points seen by no view (zero total weight) are left out, and the
         loss is 0 (still attached to ``normals``) when none remains.
     """
-    w = vis.to(normals.dtype)
-    if weights is not None:
-        w = w * weights.to(normals.dtype)
     e = torch.einsum("pc,pvc->pv", normals, tangents.to(normals.dtype)) ** 2
+    return weighted_view_mean(e, vis, weights)
+
+
+def weighted_view_mean(
+    e: torch.Tensor, vis: torch.Tensor, weights: torch.Tensor | None = None
+) -> torch.Tensor:
+    """Mean over points of ``Σᵢ Φᵢwᵢeᵢ / Σᵢ Φᵢwᵢ``: the reduction of every TSC variant.
+
+    Args:
+        e: ``(P, V)`` per-observation residuals.
+        vis: ``(P, V)`` bool visibility ``Φ``.
+        weights: ``(P, V)`` non-negative weights (default 1).
+
+    Returns:
+        Scalar; points with zero total weight are left out, and the result is 0
+        (still attached to ``e``) when none remains.
+    """
+    w = vis.to(e.dtype)
+    if weights is not None:
+        w = w * weights.to(e.dtype)
     total = w.sum(1)
     keep = total > 0
     if not bool(keep.any()):
-        return normals.sum() * 0.0
+        return e.sum() * 0.0
     return ((w * e).sum(1)[keep] / total[keep]).mean()
 
 

@@ -38,7 +38,7 @@ import numpy as np
 import torch
 
 from tpmvs.errors import InputError
-from tpmvs.recon.losses import projected_tangents
+from tpmvs.recon.losses import projected_tangents, weighted_view_mean
 
 PHASE_MODES = ("emission", "scene", "pixel", "latent")
 INFORMATIVE_WEIGHT = 0.5
@@ -156,16 +156,11 @@ def latent_tsc_loss(
     e0, e1 = phase_residuals(normals, aolp, R)
     e1 = e1 + margin
     other = e1 < e0
-    e = torch.where(other, e1, e0)
     w = vis.to(normals.dtype)
     if weights is not None:
         w = w * weights.to(normals.dtype)
-    total = w.sum(1)
-    keep = total > 0
-    if not bool(keep.any()):
-        return normals.sum() * 0.0, normals.new_zeros(())
     share = (w * other).sum() / w.sum().clamp_min(1e-12)
-    return ((w * e).sum(1)[keep] / total[keep]).mean(), share.detach()
+    return weighted_view_mean(torch.where(other, e1, e0), vis, weights), share.detach()
 
 
 def phase_report(
