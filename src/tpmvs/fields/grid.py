@@ -1,8 +1,10 @@
 """A CPU-fast SDF: multiresolution dense feature grids + a tiny MLP + a sphere base.
 
-``sdf(x) = |x| - r0 + MLP([x, grid features(x)])``. The last MLP layer starts at
-zero, so at initialisation the field *is* the sphere of radius ``r0`` (geometric
-initialisation without the IDR weight recipe). Grid features are gathered by
+``sdf(x) = base(x) + MLP([x, grid features(x)])``. The base is the sphere
+``|x| - r0`` or (``init="hull"``) a fixed grid of the silhouettes' visual hull
+(:mod:`tpmvs.recon.hull`, set by the trainer); the last MLP layer starts at zero,
+so at initialisation the field *is* its base (geometric initialisation without
+the IDR weight recipe), and training learns the residual. Grid features are gathered by
 trilinear interpolation written with ``index_select`` (not ``grid_sample``) so
 that the Eikonal term can back-propagate through ``∇sdf`` (double backward).
 
@@ -57,6 +59,15 @@ class GridFieldConfig:
     """levels active at step 0 (coarse-to-fine)."""
     c2f_every: int = 0
     """enable one more level every this many steps (0: all levels from the start)."""
+    init: str = "sphere"
+    """what the field starts as: ``"sphere"`` (radius ``init_radius``) or ``"hull"``
+    (the masks' visual hull, a fixed base grid the trainer fills; the object's thin
+    and protruding parts are there from the first step)."""
+    init_res: int = 128
+    """``init="hull"``: vertices per axis of the base grid."""
+    hull_margin_px: float = 1.0
+    """``init="hull"``: silhouettes are grown by this many pixels before the hull is
+    taken, so that parts thinner than the base grid's cells survive."""
 
 
 class GridSDF(SDFField):
@@ -89,7 +100,50 @@ class GridSDF(SDFField):
         nn.init.zeros_(last.bias)
         self.mlp = nn.Sequential(*layers, last)
         self.register_buffer("level_mask", torch.ones(cfg.n_levels), persistent=False)
+        if cfg.init == "hull":  # filled by set_base (trainer) or a checkpoint
+            self.register_buffer("base_grid", torch.zeros(cfg.init_res**3))
         self.set_step(0)
+
+    @property
+    def needs_base(self) -> bool:
+        """True while an ``init="hull"`` field has no base grid yet."""
+        return self.cfg.init == "hull" and not bool(self.base_grid.any())
+
+    def set_base(self, values: torch.Tensor) -> None:
+        """Set the fixed base grid (``(init_res³,)``, x fastest, normalised units)."""
+        n = self.cfg.init_res**3
+        if self.cfg.init != "hull" or values.numel() != n:
+            raise InputError("base", f"need {n} values for an init='hull' field")
+        self.base_grid.copy_(values.reshape(-1).to(self.base_grid))
+
+    def base(self, x: torch.Tensor, with_grad: bool = False):
+        """The base SDF ``(N,)`` at ``x`` (and its gradient ``(N, 3)``)."""
+        if self.cfg.init != "hull":
+            r = x.norm(dim=-1)
+            s = r - self.cfg.init_radius
+            return (s, x / r.clamp_min(1e-12)[:, None]) if with_grad else s
+        b, res = self.cfg.bound, self.cfg.init_res
+        xc = x.clamp(-b, b)
+        out = (x - xc).norm(dim=-1)  # beyond the cube: add the distance to it
+        u = ((xc + b) / (2 * b)).to(self.base_grid.dtype) * (res - 1)
+        p0 = u.detach().floor().clamp(0, res - 2)
+        f = u - p0
+        corners = _CORNERS.to(x.device)
+        idx = p0.long()[:, None, :] + corners  # (N, 8, 3)
+        vals = self.base_grid[idx[..., 0] + res * (idx[..., 1] + res * idx[..., 2])]  # (N, 8)
+        sel = corners.bool()
+        fac = torch.where(sel, f[:, None, :], 1 - f[:, None, :])  # (N, 8, 3)
+        s = (fac.prod(-1) * vals).sum(1) + out
+        if not with_grad:
+            return s
+        sign = sel.to(u.dtype) * 2 - 1
+        dw = torch.stack(
+            [sign[:, d] * fac[..., (d + 1) % 3] * fac[..., (d + 2) % 3] for d in range(3)], dim=-1
+        )  # (N, 8, 3)
+        inside = ((x > -b) & (x < b)).to(u.dtype)
+        g = torch.einsum("nc,ncd->nd", vals, dw) * (res - 1) / (2 * b) * inside
+        g = g + (x - xc) / out.clamp_min(1e-12)[:, None] * (out > 0)[:, None]
+        return s, g
 
     def set_step(self, step: int) -> None:
         """Coarse-to-fine: enable ``c2f_start + step // c2f_every`` levels."""
@@ -158,18 +212,18 @@ class GridSDF(SDFField):
                 ds = torch.where(bh > layer.threshold, torch.ones_like(bh), torch.sigmoid(bh))
                 jac = jac * ds[..., None]
                 h = layer(h)
-        r = x.norm(dim=-1, keepdim=True)
-        s = h[:, 0] + r[:, 0] - self.cfg.init_radius
-        g = jac[:, 0] + x / r.clamp_min(1e-12)
-        return s, g
+        if self.cfg.init != "hull":  # (h + r) - r0: the sphere's results, bit for bit
+            r = x.norm(dim=-1, keepdim=True)
+            return h[:, 0] + r[:, 0] - self.cfg.init_radius, jac[:, 0] + x / r.clamp_min(1e-12)
+        base, dbase = self.base(x, with_grad=True)
+        return h[:, 0] + base, jac[:, 0] + dbase
 
     def _raw(self, x: torch.Tensor) -> torch.Tensor:
         """``(N, 1 + feature_dim)``: SDF then features."""
         if x.ndim != 2 or x.shape[-1] != 3:
             raise InputError("x", f"expected points of shape (N, 3), got {tuple(x.shape)}")
         h = self.mlp(torch.cat([x, self.encode(x)], dim=-1))
-        base = x.norm(dim=-1, keepdim=True) - self.cfg.init_radius
-        return torch.cat([h[:, :1] + base, h[:, 1:]], dim=-1)
+        return torch.cat([h[:, :1] + self.base(x)[:, None], h[:, 1:]], dim=-1)
 
     def sdf(self, x: torch.Tensor) -> torch.Tensor:
         """Signed distance ``(N,)`` at normalised points ``x`` ``(N, 3)``."""
@@ -230,6 +284,10 @@ def _check_config(cfg: GridFieldConfig) -> None:
         raise InputError("base_res", f"need 2 <= base_res <= max_res, got {cfg.base_res}")
     if cfg.gradient not in ("analytic", "autograd", "fd"):
         raise InputError("gradient", f"must be analytic, autograd or fd, got {cfg.gradient!r}")
+    if cfg.init not in ("sphere", "hull"):
+        raise InputError("init", f"must be 'sphere' or 'hull', got {cfg.init!r}")
+    if cfg.init == "hull" and not 2 <= cfg.init_res <= 512:
+        raise InputError("init_res", f"need 2 <= init_res <= 512, got {cfg.init_res}")
     if cfg.max_res**3 * cfg.n_levels > 64 * 1024**2:
         raise InputError("max_res", f"{cfg.max_res}^3 x {cfg.n_levels} levels is too big")
 

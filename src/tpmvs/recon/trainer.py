@@ -129,6 +129,13 @@ class Run:
         fcfg = copy.deepcopy(cfg.field)
         fcfg.feature_dim = max(fcfg.feature_dim, self.method.feature_dim)
         self.field = make_field(fcfg).to(device)
+        if getattr(self.field, "needs_base", False):  # init="hull": the masks' visual hull
+            from tpmvs.recon.hull import hull_sdf_grid
+
+            c = self.field.cfg
+            self.field.set_base(
+                hull_sdf_grid(self.views, c.init_res, c.bound, margin_px=c.hull_margin_px)
+            )
         self.method.prepare(self.modality, self.views, cfg)
         self.extras = nn.ModuleDict(self.method.extra_modules()).to(device)
         self.modules = {"field": self.field, "extras": self.extras}
