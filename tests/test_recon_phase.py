@@ -182,6 +182,22 @@ def test_near_zero_contrast_warns_and_stays_finite():
     assert reports[22.0]["cold_share"] == 0.0
 
 
+def test_low_dolp_at_high_contrast_is_not_blamed_on_the_temperature():
+    """The warning's cause follows the measured contrast: a warm object whose AoLP is
+    unusable (here: a noise estimate 100x too high) is told about DoLP and noise."""
+    from tpmvs.recon import reliability as rel
+
+    m = render(t_object_K=ENV + 22.0, netd_K=0.04).thermal
+    sigma_i = rel.estimate_image_noise(m.images, m.angles_rad, m.masks)
+    s0n, s12n = rel.stokes_noise_std(sigma_i, m.angles_rad)
+    w = rel.aolp_reliability(torch.as_tensor(m.stokes), 100 * s12n).numpy()
+    rep = ph.phase_report(m.stokes, m.masks, w, s0n)
+    assert rep["contrast_sigma"] > ph.HIGH_CONTRAST_SIGMA
+    assert rep["informative_share"] < ph.MIN_INFORMATIVE_SHARE
+    assert "polarization is too low" in rep["warning"]
+    assert "temperature of its surroundings" not in rep["warning"]
+
+
 def test_cold_object_with_emission_phase_is_told(cold):
     rep = ph.phase_report(cold.thermal.stokes, cold.thermal.masks, None, None)
     assert rep["cold_share"] > 0.99

@@ -44,6 +44,12 @@ PHASE_MODES = ("emission", "scene", "pixel", "latent")
 INFORMATIVE_WEIGHT = 0.5
 """A pixel's AoLP is informative where its reliability weight is at least this."""
 MIN_INFORMATIVE_SHARE = 0.6
+HIGH_CONTRAST_SIGMA = 200.0
+"""Above this object-to-room contrast (in s0 noise std) a lack of usable AoLP is not
+the temperature's fault: the warning then names the DoLP and the noise instead.
+Emission is polarized by a few per cent, so the AoLP needs a contrast far above the
+noise: on the test sphere (NETD 40 mK) 1 K gives 25 std and 28 % usable pixels,
+3 K 75 std and 60 %, 22 K 595 std and 95 %."""
 """Warn when fewer of the object's pixels than this carry an informative AoLP."""
 
 
@@ -209,6 +215,16 @@ def phase_report(
         if share < MIN_INFORMATIVE_SHARE:
             sig = out["contrast_sigma"]
             how = "" if sig is None else f" (its s0 is {abs(sig):.0f} noise std from the room's)"
+            if sig is not None and abs(sig) >= HIGH_CONTRAST_SIGMA:
+                out["warning"] = (
+                    f"warning: only {100 * share:.0f}% of the object's pixels carry a usable "
+                    f"AoLP although the object stands well apart from the room{how}: its degree "
+                    "of linear polarization is too low against the noise of the Stokes images "
+                    "(a metal, a rough or depolarizing surface, or a noise estimate that is too "
+                    "high, e.g. from unregistered or mosaic images). Average more frames or check "
+                    "the polarizer images; the shape of this run rests mostly on the silhouettes."
+                )
+                return out
             out["warning"] = (
                 f"warning: only {100 * share:.0f}% of the object's pixels carry a usable AoLP: "
                 f"the object is at almost the temperature of its surroundings{how}, and "
