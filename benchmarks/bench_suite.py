@@ -40,6 +40,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 MESHES = REPO.parent / "shared" / "data" / "meshes"
 MESH_OBJECTS = ("bunny", "penguin", "spot", "fuze_bottle")
+MESH_UP = {"fuze_bottle": "z"}  # ../shared/data/README.md: the others are y-up OBJs
 BUILTIN_OBJECTS = ("vase", "bottle", "tumbler", "sphere")
 TARGET_CHAMFER_PCT, TARGET_NORMAL_DEG = 0.15, 5.0  # issue 12, fast, every object
 TARGET_MEDIAN = (0.10, 3.5)
@@ -85,7 +86,8 @@ def scene_for(name: str, src: str, cache: Path, views: int, elevations: list[flo
         elevation_deg=elevations[0],
         elevations_deg=tuple(elevations) if len(elevations) > 1 else None,
     )
-    simulate_scene(load_object(src), folder, config, progress=False, object_name=name)
+    mesh = load_object(src, up=MESH_UP.get(name, "y"))
+    simulate_scene(mesh, folder, config, progress=False, object_name=name)
     return folder
 
 

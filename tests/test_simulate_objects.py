@@ -97,3 +97,30 @@ def test_shared_real_meshes_load():
     assert ext[2] == ext.max()  # a bottle stands tall
     bunny = load_object(SHARED / "bunny.obj", size_m=0.15)
     assert bunny.is_watertight and np.linalg.norm(np.ptp(bunny.bounds, 0)) == pytest.approx(0.15)
+
+
+def test_coarse_mesh_is_made_smooth_and_fine_meshes_are_left_alone(tmp_path):
+    """A mesh whose facets span pixels is Loop-subdivided (the simulator's interpolated
+    normals then belong to its geometry); a fine mesh comes back vertex for vertex."""
+    from tpmvs.simulate.objects import DEFAULT_PX_PER_DIAG, smooth_coarse_mesh
+
+    coarse = trimesh.creation.icosphere(subdivisions=1)  # 80 faces: ~30 px per edge
+    path = tmp_path / "ico.obj"
+    coarse.export(path)
+    m = load_object(path, up="z")
+    diag = float(np.linalg.norm(m.bounds[1] - m.bounds[0]))
+    edge_px = np.median(m.edges_unique_length) / (diag / DEFAULT_PX_PER_DIAG)
+    assert len(m.faces) > 16 * len(coarse.faces) and edge_px <= 2.0
+    assert m.is_watertight and len(part_ids(m)) == len(m.faces)
+    # the subdivided icosphere is round: its vertices lie at one radius within 2 %
+    centre = 0.5 * (m.bounds[0] + m.bounds[1])
+    r = np.linalg.norm(m.vertices - centre, axis=1)
+    assert r.std() / r.mean() < 0.02
+    # adjacent facets turn by little: the interpolated normals match the geometry
+    assert np.degrees(m.face_adjacency_angles).max() < 10
+    kept = load_object(path, up="z", max_edge_px=None)
+    assert len(kept.faces) == len(coarse.faces)
+    fine = builtin_mesh("vase")
+    assert smooth_coarse_mesh(fine, 2.0) is fine
+    with pytest.raises(InputError, match="max_edge_px"):
+        smooth_coarse_mesh(fine, 0.0)

@@ -159,11 +159,27 @@ def builtin_mesh(name: str) -> trimesh.Trimesh:
     return _MAKERS[name]()
 
 
+DEFAULT_PX_PER_DIAG = 2 * 1250.0 * np.sin(np.arctan(0.5 * 0.7 * 256 / 1250.0))
+"""Pixels across an object's bounding-box diagonal at ``tpmvs simulate``'s default
+camera (about 179; :data:`tpmvs.simulate.stress.PX_PER_DIAG`)."""
+
+
 def load_object(
-    mesh_or_builtin: str | Path | trimesh.Trimesh, size_m: float = 0.15, up: str = "y"
+    mesh_or_builtin: str | Path | trimesh.Trimesh,
+    size_m: float = 0.15,
+    up: str = "y",
+    max_edge_px: float | None = 2.0,
 ) -> trimesh.Trimesh:
     """The object placed on the table: z-up, bounding box centred on the z axis with its
     bottom at z = 0, scaled so that the bounding-box diagonal is ``size_m`` metres.
+
+    A coarse mesh is made smooth first. The simulator shades with vertex-interpolated
+    normals, so a mesh whose facets span several pixels would give AoLP images of a
+    smooth object and silhouettes and ground truth of a faceted one: the two disagree
+    by the facets' sagitta (0.1-0.2 % of the diagonal on ``fuze_bottle.obj``, 1000
+    faces, about 7 px per edge). Such a mesh (median edge above ``max_edge_px`` at
+    the default camera) gets Loop subdivision until it is below: geometry, normals and
+    ground truth then describe one smooth surface.
 
     Args:
         mesh_or_builtin: a built-in name (see :func:`builtin_mesh`), a path to an
@@ -171,6 +187,8 @@ def load_object(
         size_m: bounding-box diagonal after scaling, metres.
         up: the up axis of a mesh *file* (``"y"``, the usual OBJ convention, or ``"z"``);
             built-ins and meshes passed in are already z-up.
+        max_edge_px: median edge length, in pixels of the default camera, above which
+            the mesh is subdivided (None: never; at most 4 rounds, 4 million faces).
 
     Returns:
         A new mesh (the input is not modified) with ``face_attributes["part"]``.
@@ -198,6 +216,8 @@ def load_object(
         mesh = read_mesh(path)
         if up == "y":  # y-up to z-up: (x, y, z) -> (x, -z, y), a proper rotation
             mesh.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    if max_edge_px is not None:
+        mesh = smooth_coarse_mesh(mesh, max_edge_px)
     parts = part_ids(mesh)
     lo, hi = mesh.bounds
     diag = float(np.linalg.norm(hi - lo))
@@ -207,3 +227,35 @@ def load_object(
     mesh.apply_scale(size_m / diag)
     mesh.face_attributes["part"] = parts
     return mesh
+
+
+def smooth_coarse_mesh(mesh: trimesh.Trimesh, max_edge_px: float) -> trimesh.Trimesh:
+    """``mesh`` Loop-subdivided until its median edge is at most ``max_edge_px`` pixels
+    of the default camera (:func:`load_object`); a fine mesh is returned as it is.
+
+    Vertices that differ only in texture coordinates or normals are merged first (a
+    mesh split along its UV seams would open up). A mesh of several parts, or one
+    that is not watertight once merged, is left alone: subdivision would mix the parts
+    or pull open boundaries inwards.
+    """
+    if not np.isfinite(max_edge_px) or max_edge_px <= 0:
+        raise InputError("max_edge_px", f"must be a positive number, got {max_edge_px}")
+    if len(mesh.faces) == 0:
+        return mesh
+    diag = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
+    limit = max_edge_px * diag / DEFAULT_PX_PER_DIAG
+    if diag <= 0 or np.median(mesh.edges_unique_length) <= limit:
+        return mesh
+    merged = trimesh.Trimesh(mesh.vertices, mesh.faces, process=True)
+    merged.merge_vertices(merge_tex=True, merge_norm=True)
+    if not merged.is_watertight or len(np.unique(part_ids(mesh))) > 1:
+        return mesh
+    v, f = merged.vertices, merged.faces
+    for _ in range(4):
+        if len(f) * 4 > 4_000_000:
+            break
+        v, f = trimesh.remesh.subdivide_loop(v, f, iterations=1)
+        edges = np.linalg.norm(v[f[:, [1, 2, 0]]] - v[f], axis=-1)
+        if np.median(edges) <= limit:
+            break
+    return trimesh.Trimesh(v, f, process=True)

@@ -29,11 +29,11 @@ import itertools
 import numpy as np
 import trimesh
 
-from tpmvs.simulate.objects import STRESS_SHAPES, revolve
+from tpmvs.simulate.objects import DEFAULT_PX_PER_DIAG, STRESS_SHAPES, revolve
 
 STRESS = STRESS_SHAPES
 
-PX_PER_DIAG = 2 * 1250.0 * np.sin(np.arctan(0.5 * 0.7 * 256 / 1250.0))
+PX_PER_DIAG = DEFAULT_PX_PER_DIAG
 """Pixels across the bounding-box diagonal at the default camera (about 179): the
 bounding sphere (radius ``r``) spans 0.7·256 px, so the camera is at ``r / sin(half)``
 and one pixel there is ``r / (f sin(half))`` with f = 1250 px."""
