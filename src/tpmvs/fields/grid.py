@@ -62,7 +62,10 @@ class GridFieldConfig:
     init: str = "sphere"
     """what the field starts as: ``"sphere"`` (radius ``init_radius``) or ``"hull"``
     (the masks' visual hull, a fixed base grid the trainer fills; the object's thin
-    and protruding parts are there from the first step)."""
+    and protruding parts are there from the first step). Measured worse than the
+    sphere on spot, the bottle and the spindle (``benchmarks/results/suite.md``):
+    the hull is loose where no silhouette touches the surface, and detached TSC
+    carves that slowly."""
     init_res: int = 128
     """``init="hull"``: vertices per axis of the base grid."""
     hull_margin_px: float = 1.0

@@ -12,6 +12,10 @@ view's silhouette cone, across the ray. The intersection of the cones is
 their maximum; that is :func:`hull_sdf_grid`, sampled on a dense grid over
 ``[-bound, bound]³`` and capped by the unit sphere (the object lies inside it,
 SPEC §1). Views a point projects out of do not constrain it.
+
+As a start for ``fast`` it was measured worse than the sphere (spot 1.5x, the
+spindle's cone above its base kept: ``benchmarks/results/suite.md``); it stays an
+option (``--set field.grid_options.init=hull``) and a tool.
 """
 
 from __future__ import annotations
