@@ -70,11 +70,14 @@ def local_records(scenes, tmp_path_factory):
     return run_grid(cells(scenes, tmp_path_factory.mktemp("local")), "local", progress=False)
 
 
-def kill_first_attempt(run_dir, killed):
-    """Wait for the cell's first attempt to start training, then SIGKILL its worker."""
+def kill_first_attempt(run_dir, killed, grid_done):
+    """Wait for the cell's first attempt to start training, then SIGKILL its worker.
+
+    Polls until the grid is over, not for a fixed time: on a loaded box the Ray
+    workers (niced) may need minutes to reach the cell (a 120 s deadline once
+    missed it while two benchmark jobs held both cores)."""
     log = run_dir.parent / f".{run_dir.name}.partial" / "cell.log"
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline:
+    while not grid_done.is_set():
         text = log.read_text() if log.is_file() else ""
         if "attempt 1" in text and "[train]" in text:
             pid = int(text.split(" pid ", 1)[1].split(",", 1)[0])
@@ -90,10 +93,16 @@ def ray_run(cluster, scenes, tmp_path_factory):
     out = tmp_path_factory.mktemp("ray")
     grid = cells(scenes, out, with_bad=True)
     killed: list[int] = []
-    killer = threading.Thread(target=kill_first_attempt, args=(out / "vase" / "idr", killed))
+    done = threading.Event()
+    killer = threading.Thread(
+        target=kill_first_attempt, args=(out / "vase" / "idr", killed, done), daemon=True
+    )
     killer.start()
-    records = run_grid(grid, "ray", retries=1, cpus_per_cell=1, progress=False)
-    killer.join()
+    try:
+        records = run_grid(grid, "ray", retries=1, cpus_per_cell=1, progress=False)
+    finally:
+        done.set()
+        killer.join()
     return grid, records, killed
 
 
