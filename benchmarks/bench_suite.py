@@ -74,11 +74,20 @@ def capture_tag(views: int, elevations: list[float]) -> str:
     return f"v{views}_e" + "_".join(f"{e:g}" for e in elevations)
 
 
-def scene_for(name: str, src: str, cache: Path, views: int, elevations: list[float]) -> Path:
-    """The cached scene folder of ``name`` (simulated on first use)."""
+def scene_for(
+    name: str,
+    src: str,
+    cache: Path,
+    views: int,
+    elevations: list[float],
+    max_edge_px: float | None = 2.0,
+) -> Path:
+    """The cached scene folder of ``name`` (simulated on first use); ``max_edge_px``
+    goes to ``load_object`` (None: the mesh as it is, cached apart as ``__raw``)."""
     from tpmvs.simulate import SimConfig, load_object, simulate_scene
 
-    folder = cache / f"{name}__{capture_tag(views, elevations)}"
+    raw = "__raw" if max_edge_px is None else ""
+    folder = cache / f"{name}__{capture_tag(views, elevations)}{raw}"
     if (folder / "scene.json").is_file():
         return folder
     config = SimConfig(
@@ -86,7 +95,7 @@ def scene_for(name: str, src: str, cache: Path, views: int, elevations: list[flo
         elevation_deg=elevations[0],
         elevations_deg=tuple(elevations) if len(elevations) > 1 else None,
     )
-    mesh = load_object(src, up=MESH_UP.get(name, "y"))
+    mesh = load_object(src, up=MESH_UP.get(name, "y"), max_edge_px=max_edge_px)
     simulate_scene(mesh, folder, config, progress=False, object_name=name)
     return folder
 
@@ -299,6 +308,11 @@ def main(argv: list[str] | None = None) -> int:
         "--elevations", type=float, nargs="+", default=[20.0],
         help="camera ring elevations, degrees; the views are split over them (default: 20)",
     )  # fmt: skip
+    ap.add_argument(
+        "--raw-meshes", action="store_true",
+        help="simulate mesh files as they are (no smoothing of coarse meshes; "
+        "tpmvs.simulate.load_object's max_edge_px=None)",
+    )  # fmt: skip
     ap.add_argument("--out", default="/tmp/tpmvs-suite/fast", help="results folder")
     ap.add_argument("--cache", default="/tmp/tpmvs-suite/scenes", help="simulated scenes")
     ap.add_argument("--meshes", default=str(MESHES), help="folder of the shared meshes")
@@ -333,7 +347,9 @@ def main(argv: list[str] | None = None) -> int:
         row_path = out / name / "row.json"
         if args.table_only or (row_path.is_file() and not args.redo and not args.eval_only):
             continue
-        scene_dir = scene_for(name, src, cache, args.views, args.elevations)
+        scene_dir = scene_for(
+            name, src, cache, args.views, args.elevations, None if args.raw_meshes else 2.0
+        )
         if args.eval_only:
             if row_path.is_file():
                 reevaluate(name, scene_dir, out / name)
