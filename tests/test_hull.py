@@ -126,5 +126,6 @@ def test_trainer_fills_the_hull_from_the_masks():
     assert not run.field.needs_base
     # the untrained field is the hull: inside at the centre, outside at the corner
     pts = torch.tensor([[0.0, 0.0, 0.0], [0.9, 0.0, 0.0]])
-    s = run.field.sdf(pts)
+    with torch.no_grad():
+        s = run.field.sdf(pts)
     assert float(s[0]) < -0.4 and float(s[1]) > 0.2
