@@ -124,3 +124,20 @@ def test_coarse_mesh_is_made_smooth_and_fine_meshes_are_left_alone(tmp_path):
     assert smooth_coarse_mesh(fine, 2.0) is fine
     with pytest.raises(InputError, match="max_edge_px"):
         smooth_coarse_mesh(fine, 0.0)
+
+
+def test_simulate_says_when_it_smooths_a_coarse_mesh(tmp_path, capsys):
+    from tpmvs.cli.main import main
+
+    path = tmp_path / "ico.obj"
+    trimesh.creation.icosphere(subdivisions=1).export(path)
+    small = ["--views", "1", "--resolution", "16", "16"]
+    assert main(["simulate", str(path), str(tmp_path / "a"), "--up", "z", *small]) == 0
+    said = capsys.readouterr().out
+    assert "has 80 faces" in said and "Loop-subdivided" in said and "--max-edge-px 0" in said
+    faces = len(trimesh.load(tmp_path / "a" / "gt" / "mesh.ply").faces)
+    assert faces > 16 * 80
+    argv = ["simulate", str(path), str(tmp_path / "b"), "--up", "z", "--max-edge-px", "0"]
+    assert main([*argv, *small]) == 0
+    assert "Loop-subdivided" not in capsys.readouterr().out
+    assert len(trimesh.load(tmp_path / "b" / "gt" / "mesh.ply").faces) == 80

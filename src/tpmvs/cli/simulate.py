@@ -57,6 +57,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="up axis of a mesh file (default: %(default)s)",
     )
     g.add_argument(
+        "--max-edge-px",
+        type=float,
+        default=2.0,
+        help="a mesh whose median edge is longer than this (pixels at the default camera) "
+        "is Loop-subdivided first, so that the smooth normals it is shaded with fit its "
+        "geometry; 0 keeps the mesh as it is (default: %(default)s)",
+    )
+    g.add_argument(
         "--views", type=int, default=DEFAULTS.n_views, help="turntable views (default: %(default)s)"
     )
     g.add_argument(
@@ -392,7 +400,16 @@ def run(args: argparse.Namespace) -> int:
     check_simulation_memory(Path(args.out), config)
     with folder_lock(args.out):  # a second simulate into OUT is refused, not interleaved
         _check_out(Path(args.out), args.force)
-        mesh = load_object(args.mesh, size_m=args.size, up=args.up)
+        edge = None if args.max_edge_px == 0 else args.max_edge_px
+        mesh = load_object(args.mesh, size_m=args.size, up=args.up, max_edge_px=edge)
+        sub = mesh.metadata.get("subdivided_from")
+        if sub and not args.quiet:
+            print(
+                f"note: {args.mesh} has {sub['faces']} faces, median edge "
+                f"{sub['median_edge_px']:.1f} px at the default camera: Loop-subdivided to "
+                f"{len(mesh.faces)} faces so that its smooth normals fit its geometry "
+                "(--max-edge-px 0 keeps it as it is)"
+            )
         scene = simulate_scene(
             mesh, args.out, config, progress=not args.quiet, object_name=str(args.mesh)
         )

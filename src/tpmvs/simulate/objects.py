@@ -258,4 +258,9 @@ def smooth_coarse_mesh(mesh: trimesh.Trimesh, max_edge_px: float) -> trimesh.Tri
         edges = np.linalg.norm(v[f[:, [1, 2, 0]]] - v[f], axis=-1)
         if np.median(edges) <= limit:
             break
-    return trimesh.Trimesh(v, f, process=True)
+    out = trimesh.Trimesh(v, f, process=True)
+    out.metadata["subdivided_from"] = {
+        "faces": len(mesh.faces),
+        "median_edge_px": float(np.median(mesh.edges_unique_length) * DEFAULT_PX_PER_DIAG / diag),
+    }
+    return out
