@@ -44,13 +44,13 @@ PHASE_MODES = ("emission", "scene", "pixel", "latent")
 INFORMATIVE_WEIGHT = 0.5
 """A pixel's AoLP is informative where its reliability weight is at least this."""
 MIN_INFORMATIVE_SHARE = 0.6
+"""Warn when fewer of the object's pixels than this carry an informative AoLP."""
 HIGH_CONTRAST_SIGMA = 200.0
 """Above this object-to-room contrast (in s0 noise std) a lack of usable AoLP is not
 the temperature's fault: the warning then names the DoLP and the noise instead.
 Emission is polarized by a few per cent, so the AoLP needs a contrast far above the
 noise: on the test sphere (NETD 40 mK) 1 K gives 25 std and 28 % usable pixels,
 3 K 75 std and 60 %, 22 K 595 std and 95 %."""
-"""Warn when fewer of the object's pixels than this carry an informative AoLP."""
 
 
 def check_mode(mode: str) -> str:
