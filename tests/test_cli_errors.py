@@ -57,6 +57,8 @@ def _fails(argv, capsys, *needles, code=1):
         (["--resolution", "0", "10"], "--resolution: W and H must be >= 1"),
         (["--distance", "0.05"], "distance_m: 0.05 m puts the camera inside"),
         (["--size", "0"], "size_m"),
+        (["--max-edge-px", "-1"], "--max-edge-px: must be 0 or a positive number"),
+        (["--max-edge-px", "nan"], "--max-edge-px: must be 0 or a positive number"),
     ],
 )
 def test_simulate_refuses_out_of_range_values(tmp_path, capsys, option, needle):

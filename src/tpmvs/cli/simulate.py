@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from tpmvs.errors import InputError, SceneError
@@ -396,6 +397,8 @@ def run(args: argparse.Namespace) -> int:
     from tpmvs._lock import folder_lock
     from tpmvs.simulate import load_object, simulate_scene
 
+    if not math.isfinite(args.max_edge_px) or args.max_edge_px < 0:
+        raise InputError("--max-edge-px", f"must be 0 or a positive number, got {args.max_edge_px}")
     config = config_from_args(args)
     check_simulation_memory(Path(args.out), config)
     with folder_lock(args.out):  # a second simulate into OUT is refused, not interleaved
