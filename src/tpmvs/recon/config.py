@@ -69,6 +69,17 @@ class TrainConfig:
     """Epochs between λ₁ decays."""
     lambda_eikonal: float = 0.1
     """Eikonal weight λ₂."""
+    lambda_carve: float = 0.0
+    """Weight of the free-space term from the polarimetric sweep (``tpmvs.recon.polsweep``:
+    depth from the AoLP and DoLP of neighbouring views, then the rays in front of the
+    fused points are emptied); carves concavities no silhouette reaches. 0: off. Needs
+    Stokes images."""
+    carve_points: int = 1024
+    """Free-space samples per iteration of the carve term."""
+    carve_margin_px: float = 3.0
+    """The free segment ends this many pixels (at the point's depth) before the point."""
+    carve_eta: float = 1.5
+    """Refractive index for the carve term's DoLP → zenith inversion."""
     lambda_tv: float = 0.0
     """Weight of the field's ``tv_loss()`` smoothness prior (grid fields only; 0: off)."""
     eikonal_points: int | None = None

@@ -96,13 +96,16 @@ def training_losses(
     cfg: TrainConfig,
     epoch: int,
     depth_vis=None,
+    carve=None,
+    step: int = 0,
 ) -> tuple[torch.Tensor, dict[str, float], int]:
     """Total loss of one iteration.
 
     Returns:
         ``total`` (scalar tensor), the named terms as floats (unweighted, plus
         ``hits``, the fraction of in-mask pixels whose ray hits), and the number
-        of surface points.
+        of surface points. ``carve`` is the ``lambda_carve`` term
+        (:class:`tpmvs.recon.polsweep.FreeSpace`), or None; ``step`` seeds its samples.
     """
     w = schedule(cfg, epoch)
     batch = make_batch(views, sampler, cfg.batch_pixels)
@@ -120,6 +123,10 @@ def training_losses(
         tv = field.tv_loss()
         total = total + cfg.lambda_tv * tv
         logs["tv"] = float(tv.detach())
+    if carve is not None and cfg.lambda_carve > 0:
+        fs = carve.loss(field, cfg.carve_points, step)
+        total = total + cfg.lambda_carve * fs
+        logs["carve"] = float(fs.detach())
     logs.update(
         silhouette=float(sil.detach()), eikonal=float(eik.detach()), total=float(total.detach())
     )

@@ -162,6 +162,27 @@ class Run:
             )
         elif cfg.visibility not in ("trace", "depth"):
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
+        self.carve, self.carve_report = None, None
+        if cfg.lambda_carve > 0:  # depth from AoLP + DoLP across views (tpmvs.recon.polsweep)
+            from tpmvs.recon import polsweep
+
+            aolp = getattr(self.method, "aolp", None)
+            if aolp is None:
+                raise InputError("lambda_carve", f"method {cfg.method!r} has no AoLP to sweep")
+            if not cfg.carve_margin_px >= 0 or cfg.carve_points < 1:
+                raise InputError(
+                    "carve_margin_px", "carve_margin_px must be >= 0 and carve_points >= 1"
+                )
+            self.carve, self.carve_report = polsweep.free_space(
+                self.modality,
+                self.views,
+                aolp,
+                polsweep.SweepConfig(eta=cfg.carve_eta),
+                cfg.carve_margin_px,
+                cfg.seed,
+            )
+        elif cfg.lambda_carve < 0 or cfg.lambda_carve != cfg.lambda_carve:
+            raise InputError("lambda_carve", f"must be >= 0, got {cfg.lambda_carve!r}")
 
     def state(self) -> dict:
         return {
@@ -203,7 +224,15 @@ class Run:
             self.depth_vis.maybe_refresh(self.field, self.step)
         self.optim.zero_grad(set_to_none=True)
         total, logs, _ = training_losses(
-            self.field, self.method, self.views, self.sampler, self.cfg, epoch, self.depth_vis
+            self.field,
+            self.method,
+            self.views,
+            self.sampler,
+            self.cfg,
+            epoch,
+            self.depth_vis,
+            self.carve,
+            self.step,
         )
         if not torch.isfinite(total):
             return None

@@ -1,0 +1,329 @@
+"""Depth from polarization across views: a plane sweep on full normals.
+
+TSC (the paper's data term) compares a point's normal with the AoLP of every view
+that sees it; it turns normals but does not say *where* along a ray the surface
+is. On a sphere it cannot: every point of a camera ray, taken as the surface, is
+consistent with the AoLP of every view (the AoLP fields of a sphere are radial
+around its projected centre in every image). So a concavity that no silhouette
+reaches (a cup's inside, a groove, the gap between fins) stays filled.
+
+The DoLP adds the zenith. With the room's radiance ``B_env`` read off the
+background, ``|s12| / |s0 − B_env|`` is the DoLP of the emission alone
+(``tpmvs.physics.emission``: ``s1 ∝ (ε_p − ε_s)(B − B_env)`` and
+``s0 − B_env = ε̄ (B − B_env)``), and :func:`~tpmvs.physics.emission.
+emission_zenith_from_dolp` turns it into θ for a given η. With the AoLP this is a
+full normal per pixel, up to the π ambiguity of the azimuth (two candidates).
+
+The sweep: for a pixel of a reference view, walk along its ray; at each depth,
+project the point into the neighbouring views and compare their normal
+candidates with the reference pixel's (the smaller angle of the candidate pairs,
+capped so that a view that sees another surface costs a bounded amount). The
+true surface point is the depth where the views agree. Depth maps of all views
+are then fused: a point is kept when other views' depth maps put the surface at
+the same place (the usual multi-view check). The kept points say where the
+surface is, also inside concavities; the trainer's ``carve`` term uses them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from tpmvs.errors import InputError
+from tpmvs.render.tracing import sphere_chord
+from tpmvs.render.views import ViewSet
+
+
+def emission_dolp(stokes: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, float]:
+    """DoLP of the emitted part ``|s12| / |s0 − B_env|`` and the room's radiance ``B_env``.
+
+    ``B_env`` is the median ``s0`` of the background pixels of all views (the room
+    seen past the object). Pixels within 1 % of ``B_env`` (no contrast) read 0.
+
+    Args:
+        stokes: ``(V, H, W, 3)`` linear Stokes images.
+        masks: ``(V, H, W)`` bool object masks.
+    """
+    stokes = np.asarray(stokes, dtype=np.float64)
+    masks = np.asarray(masks, dtype=bool)
+    if stokes.ndim != 4 or stokes.shape[-1] != 3 or stokes.shape[:3] != masks.shape:
+        raise InputError(
+            "stokes", f"need (V, H, W, 3) beside masks {masks.shape}, got {stokes.shape}"
+        )
+    if masks.all() or not masks.any():
+        raise InputError("masks", "need object and background pixels to read the room's radiance")
+    s0 = stokes[..., 0]
+    b_env = float(np.median(s0[~masks]))
+    contrast = np.abs(s0 - b_env)
+    s12 = np.hypot(stokes[..., 1], stokes[..., 2])
+    ok = contrast > 0.01 * max(abs(b_env), 1e-12)
+    return np.where(ok, s12 / np.where(ok, contrast, 1.0), 0.0), b_env
+
+
+def normal_candidates(views: ViewSet, aolp: torch.Tensor, zenith: torch.Tensor) -> torch.Tensor:
+    """``(V, H, W, 6)`` the two world normals of every pixel (azimuth φ and φ + π).
+
+    The normal ``n`` is perpendicular to the AoLP tangent ``t = sin φ r₁ − cos φ r₂``
+    and makes the angle θ with the reversed viewing ray of its pixel.
+    """
+    V, H, W = aolp.shape
+    dev, dt = aolp.device, views.K.dtype
+    vv, uu = torch.meshgrid(
+        torch.arange(H, device=dev, dtype=dt), torch.arange(W, device=dev, dtype=dt), indexing="ij"
+    )
+    pix = torch.stack([uu, vv, torch.ones_like(uu)], -1)
+    ray = torch.nn.functional.normalize(torch.einsum("vij,hwj->vhwi", views.K_inv, pix), dim=-1)
+    phi, th = aolp.to(dt), zenith.to(dt)
+    zero = torch.zeros_like(phi)
+    t = torch.stack([torch.sin(phi), -torch.cos(phi), zero], -1)
+    r = torch.nn.functional.normalize(ray - (ray * t).sum(-1, keepdim=True) * t, dim=-1)
+    a = torch.stack([torch.cos(phi), torch.sin(phi), zero], -1)
+    a = torch.nn.functional.normalize(a - (a * r).sum(-1, keepdim=True) * r, dim=-1)
+    c, s = torch.cos(th)[..., None], torch.sin(th)[..., None]
+    n1 = torch.einsum("vji,vhwj->vhwi", views.R, -c * r + s * a)
+    n2 = torch.einsum("vji,vhwj->vhwi", views.R, -c * r - s * a)
+    return torch.cat([n1, n2], -1)
+
+
+def neighbours(views: ViewSet, count: int) -> torch.Tensor:
+    """``(V, count)`` for every view the views whose directions to the origin are closest."""
+    d = torch.nn.functional.normalize(views.centers, dim=1)
+    cos = d @ d.T
+    cos.fill_diagonal_(-2.0)
+    count = min(count, views.n_views - 1)
+    return torch.topk(cos, count, dim=1).indices
+
+
+def _gather(maps: torch.Tensor, ids: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    """Bilinear ``maps[ids]`` (maps ``(V, H, W, C)``) at ``uv`` ``(M, K, 2)``, ``ids`` ``(K,)``."""
+    _, H, W, C = maps.shape
+    u = uv[..., 0].clamp(0, W - 1)
+    v = uv[..., 1].clamp(0, H - 1)
+    u0 = u.floor().long().clamp(max=W - 2)
+    v0 = v.floor().long().clamp(max=H - 2)
+    fu, fv = (u - u0)[..., None], (v - v0)[..., None]
+    flat = maps.reshape(maps.shape[0], H * W, C)
+    vid = ids[None].expand_as(u0)
+
+    def at(dv, du):
+        return flat[vid, (v0 + dv) * W + (u0 + du)]
+
+    return (at(0, 0) * (1 - fu) + at(0, 1) * fu) * (1 - fv) + (
+        at(1, 0) * (1 - fu) + at(1, 1) * fu
+    ) * fv
+
+
+@dataclass
+class SweepConfig:
+    """Options of :func:`depth_maps` and :func:`fuse`."""
+
+    eta: float = 1.5
+    """Refractive index for the DoLP → zenith inversion."""
+    neighbours: int = 6
+    """Views compared with each reference view."""
+    stride: int = 2
+    """Every ``stride``-th pixel (in both directions) of a mask gets a depth."""
+    samples: int = 96
+    """Coarse depths per ray (between the unit sphere's entry and exit)."""
+    refine: int = 24
+    """Fine depths around the best coarse one."""
+    cap_deg: float = 30.0
+    """A neighbour view costs at most this (it may see another surface)."""
+    max_cost_deg: float = 8.0
+    """A depth whose mean cost is above this is dropped."""
+    tol_px: float = 2.0
+    """Fusion: depths that agree within this many pixels (at their depth)."""
+    min_agree: int = 2
+    """Fusion: other views whose depth maps must agree."""
+    chunk: int = 2048
+
+
+def depth_maps(
+    views: ViewSet, normals: torch.Tensor, cfg: SweepConfig, progress=None
+) -> list[dict[str, torch.Tensor]]:
+    """Per view: ``uv`` ``(P, 2)``, ``depth`` (ray length, normalised units) and
+    ``cost`` (mean capped angle, degrees) of every ``stride``-th mask pixel."""
+    nb = neighbours(views, cfg.neighbours)
+    maps = torch.cat([normals, views.masks[..., None].to(normals.dtype)], -1)
+    out = []
+    for ref in range(views.n_views):
+        ys, xs = torch.nonzero(views.masks[ref], as_tuple=True)
+        keep = (ys % cfg.stride == 0) & (xs % cfg.stride == 0)
+        uv = torch.stack([xs[keep], ys[keep]], 1).to(views.K.dtype)
+        iy, ix = ys[keep], xs[keep]
+        depth = torch.empty(len(uv), dtype=views.K.dtype, device=uv.device)
+        cost = torch.empty_like(depth)
+        for s in range(0, len(uv), cfg.chunk):
+            sl = slice(s, s + cfg.chunk)
+            nref = normals[ref, iy[sl], ix[sl]]
+            depth[sl], cost[sl] = _sweep(views, maps, ref, nb[ref], uv[sl], nref, cfg)
+        out.append({"uv": uv, "depth": depth, "cost": cost})
+        if progress is not None:
+            progress(ref)
+    return out
+
+
+def _costs(views, maps, ids, o, d, ts, nref, cap):
+    """``(B, S)`` mean capped angle between the reference normals and the views ``ids``."""
+    B, S = ts.shape
+    x = (o[:, None] + ts[..., None] * d[:, None]).reshape(-1, 3)
+    xc = torch.einsum("kij,mj->mki", views.R[ids], x) + views.t[ids][None]
+    h = torch.einsum("kij,mkj->mki", views.K[ids], xc)
+    uv = h[..., :2] / xc[..., 2:].clamp_min(1e-9)
+    c = _gather(maps, ids, uv)
+    inside = (c[..., 6] > 0.99) & (xc[..., 2] > 0)
+    inside &= (uv[..., 0] >= 0) & (uv[..., 0] <= views.width - 1)
+    inside &= (uv[..., 1] >= 0) & (uv[..., 1] <= views.height - 1)
+    n1 = torch.nn.functional.normalize(c[..., 0:3], dim=-1)
+    n2 = torch.nn.functional.normalize(c[..., 3:6], dim=-1)
+    best = None
+    for k in (0, 3):
+        r = nref[:, k : k + 3].repeat_interleave(S, 0)[:, None]
+        cos = torch.maximum((n1 * r).sum(-1), (n2 * r).sum(-1)).clamp(-1, 1)
+        e = torch.rad2deg(torch.arccos(cos)).clamp(max=cap)
+        e = torch.where(inside, e, torch.full_like(e, cap)).mean(1)
+        best = e if best is None else torch.minimum(best, e)
+    return best.reshape(B, S)
+
+
+def _sweep(views, maps, ref, ids, uv, nref, cfg):
+    o, d = views.rays(torch.full((len(uv),), ref, device=uv.device), uv)
+    t0, t1, _, _ = sphere_chord(o, d)
+    lin = torch.linspace(0, 1, cfg.samples, dtype=o.dtype, device=o.device)
+    ts = t0[:, None] + (t1 - t0)[:, None] * lin[None]
+    cost = _costs(views, maps, ids, o, d, ts, nref, cfg.cap_deg)
+    i = cost.argmin(1)
+    step = (t1 - t0) / max(cfg.samples - 1, 1)
+    fine = torch.linspace(-1, 1, cfg.refine, dtype=o.dtype, device=o.device)
+    ts2 = ts.gather(1, i[:, None]) + step[:, None] * fine[None]
+    cost2 = _costs(views, maps, ids, o, d, ts2, nref, cfg.cap_deg)
+    j = cost2.argmin(1)
+    return ts2.gather(1, j[:, None])[:, 0], cost2.gather(1, j[:, None])[:, 0]
+
+
+def fuse(views: ViewSet, maps: list[dict[str, torch.Tensor]], cfg: SweepConfig) -> dict:
+    """Points of the depth maps that ``min_agree`` other views' depth maps confirm.
+
+    Returns ``points`` ``(N, 3)``, ``view`` ``(N,)`` (the reference view),
+    ``depth`` ``(N,)`` and ``cost`` ``(N,)``.
+    """
+    V, H, W, s = views.n_views, views.height, views.width, cfg.stride
+    # per view a dense (H/s, W/s) map of camera-frame z of the swept points (inf: none)
+    hs, ws = (H + s - 1) // s, (W + s - 1) // s
+    zmap = torch.full((V, hs * ws), float("inf"), dtype=views.K.dtype)
+    pts, vid, good = [], [], []
+    for v, m in enumerate(maps):
+        ok = m["cost"] <= cfg.max_cost_deg
+        o, d = views.rays(torch.full((len(m["uv"]),), v), m["uv"])
+        x = o + m["depth"][:, None] * d
+        z = (x @ views.R[v].T + views.t[v])[:, 2]
+        cell = (m["uv"][:, 1].long() // s) * ws + m["uv"][:, 0].long() // s
+        zmap[v, cell[ok]] = z[ok]
+        pts.append(x)
+        vid.append(torch.full((len(x),), v))
+        good.append(ok)
+    x, vid, good = torch.cat(pts), torch.cat(vid), torch.cat(good)
+    agree = torch.zeros(len(x), dtype=torch.long)
+    f = float(views.K[:, 0, 0].mean())
+    nb = neighbours(views, cfg.neighbours)
+    for v in range(V):
+        sel = torch.nonzero((vid == v) & good)[:, 0]
+        if len(sel) == 0:
+            continue
+        for j in nb[v].tolist():
+            xc = x[sel] @ views.R[j].T + views.t[j]
+            uv = (xc @ views.K[j].T)[:, :2] / xc[:, 2:].clamp_min(1e-9)
+            px = torch.round(uv / s).long()
+            inside = (px[:, 0] >= 0) & (px[:, 0] < ws) & (px[:, 1] >= 0) & (px[:, 1] < hs)
+            cell = px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1)
+            zj = zmap[j, cell]
+            tol = cfg.tol_px * s * xc[:, 2] / f
+            agree[sel] += (inside & ((zj - xc[:, 2]).abs() <= tol)).long()
+    keep = good & (agree >= cfg.min_agree)
+    cost = torch.cat([m["cost"] for m in maps])
+    depth = torch.cat([m["depth"] for m in maps])
+    return {"points": x[keep], "view": vid[keep], "depth": depth[keep], "cost": cost[keep]}
+
+
+class FreeSpace:
+    """The ``carve`` term: the rays to fused points are empty up to the points.
+
+    For every fused point ``p`` seen from camera ``o`` along ``d``, the segment from
+    the unit sphere's entry to ``margin_px`` pixels (at the point's depth) in front
+    of ``p`` holds no object; a field negative there is pushed up by
+    ``mean(relu(−f(x)))`` at random points of random segments. A surface that is
+    already right costs nothing (the points lie on it, the margin keeps noise out),
+    and a filled concavity pays until it is carved.
+    """
+
+    def __init__(self, views: ViewSet, fused: dict, margin_px: float, seed: int = 0) -> None:
+        p, v = fused["points"].to(views.K), fused["view"].to(views.K.device)
+        o = views.centers[v]
+        d = torch.nn.functional.normalize(p - o, dim=1)
+        dist = (p - o).norm(dim=1)
+        z = torch.einsum("pj,pj->p", views.R[v][:, 2], p) + views.t[v][:, 2]
+        f = views.K[v][:, 0, 0]
+        t0, _, _, _ = sphere_chord(o, d)
+        self.o, self.d, self.t0 = o, d, t0
+        self.t1 = dist - margin_px * z / f
+        ok = self.t1 > self.t0
+        self.o, self.d, self.t0, self.t1 = o[ok], d[ok], t0[ok], self.t1[ok]
+        self.seed = int(seed)
+
+    def __len__(self) -> int:
+        return int(self.o.shape[0])
+
+    def sample(self, n: int, step: int) -> torch.Tensor:
+        """``(n, 3)`` random points of random free segments (a function of ``step``, so a
+        resumed run draws what an unbroken one would)."""
+        gen = torch.Generator(device="cpu").manual_seed(self.seed * 1_000_003 + int(step))
+        i = torch.randint(len(self), (n,), generator=gen).to(self.o.device)
+        u = torch.rand(n, generator=gen).to(self.o)
+        t = self.t0[i] + u * (self.t1[i] - self.t0[i])
+        return self.o[i] + t[:, None] * self.d[i]
+
+    def loss(self, field, n: int, step: int) -> torch.Tensor:
+        """``mean(relu(−f))`` at ``n`` free-space points of iteration ``step``."""
+        if len(self) == 0:
+            return self.o.new_zeros(())
+        return torch.relu(-field.sdf(self.sample(n, step))).mean()
+
+
+def zenith_maps(stokes: np.ndarray, masks: np.ndarray, eta: float) -> np.ndarray:
+    """``(V, H, W)`` zenith from the emitted DoLP (:func:`emission_dolp`) for index η."""
+    from tpmvs.physics.emission import emission_zenith_from_dolp
+
+    if not eta > 1:
+        raise InputError("carve_eta", f"must be > 1, got {eta!r}")
+    dolp, _ = emission_dolp(stokes, masks)
+    top = (eta**2 - 1) / (eta**2 + 1)  # the emission DoLP at grazing view
+    return np.asarray(emission_zenith_from_dolp(np.clip(dolp, 0, 0.999 * top), eta))
+
+
+def free_space(
+    modality, views: ViewSet, aolp: torch.Tensor, cfg: SweepConfig, margin_px: float, seed: int = 0
+) -> tuple[FreeSpace, dict]:
+    """Sweep, fuse and build the :class:`FreeSpace` term of a modality with Stokes images.
+
+    ``aolp`` is the AoLP the data term fits (after any phase flips). Returns the term
+    and a small report (points swept, kept, seconds).
+    """
+    import time
+
+    if modality.stokes is None:
+        raise InputError("lambda_carve", "the carve term needs Stokes images (DoLP)")
+    t = time.perf_counter()
+    zen = torch.as_tensor(zenith_maps(modality.stokes, modality.masks, cfg.eta))
+    normals = normal_candidates(views, aolp.to(views.K.device), zen.to(views.K.device))
+    maps = depth_maps(views, normals, cfg)
+    fused = fuse(views, maps, cfg)
+    term = FreeSpace(views, fused, margin_px, seed)
+    report = {
+        "swept": int(sum(len(m["depth"]) for m in maps)),
+        "kept": int(fused["points"].shape[0]),
+        "segments": len(term),
+        "seconds": time.perf_counter() - t,
+    }
+    return term, report
