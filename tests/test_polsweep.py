@@ -1,0 +1,170 @@
+"""The polarimetric sweep (tpmvs.recon.polsweep) on closed-form scenes.
+
+Oracles: the emission model of ``tpmvs.physics.emission`` written out by hand
+(s0 and s1 from ε̄, B and B_env), and an ellipsoid whose every pixel's point,
+normal, AoLP and DoLP are known in closed form (a sphere would not do: its AoLP
+fits every depth; the DoLP is what makes depth observable).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tpmvs.data.types import Modality, Scene
+from tpmvs.errors import InputError
+from tpmvs.geometry import normal_azimuth, pixel_grid, pixel_rays, turntable_cameras
+from tpmvs.physics.emission import emission_dolp as model_dolp
+from tpmvs.recon import polsweep as ps
+from tpmvs.render.views import ViewSet
+
+ETA, B_OBJ, B_ENV, EPS = 1.5, 70.0, 50.0, 0.9
+AXES = np.array([0.05, 0.035, 0.028])  # ellipsoid semi-axes (m)
+
+
+def ellipsoid_scene(n_views=12, width=96, height=72, b_obj=B_OBJ):
+    """Ellipsoid at the origin, turntable at 20°, Stokes from the emission model."""
+    r = AXES.max()
+    f = 0.7 * height / 2 / np.tan(np.arcsin(r / 0.4))
+    K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
+    cams = turntable_cameras(n_views, 0.4, 20.0, K, width, height)
+    uv = pixel_grid(width, height)
+    masks, stokes, aolp, depth, normals = [], [], [], [], []
+    for cam in cams:
+        o, d = pixel_rays(uv, cam.K, cam.R, cam.t)
+        oa, da = o / AXES, d / AXES
+        a, b, c = (da * da).sum(-1), (oa * da).sum(-1), (oa * oa).sum(-1) - 1
+        disc = b * b - a * c
+        hit = disc > 0
+        t = (-b - np.sqrt(np.clip(disc, 0, None))) / a
+        x = o + t[..., None] * d
+        n = x / AXES**2
+        n /= np.linalg.norm(n, axis=-1, keepdims=True)
+        phi = np.where(hit, normal_azimuth(n @ cam.R.T), 0.0)
+        theta = np.arccos(np.clip(-(n * d).sum(-1), 0, 1))
+        rho = np.where(hit, model_dolp(np.where(hit, theta, 0.0), ETA), 0.0)
+        s0 = np.where(hit, EPS * b_obj + (1 - EPS) * B_ENV, B_ENV)
+        s12 = rho * EPS * (b_obj - B_ENV)  # negative for a cold object: AoLP turns by 90°
+        s = np.stack([s0, s12 * np.cos(2 * phi), s12 * np.sin(2 * phi)], -1)
+        masks.append(hit)
+        stokes.append(s)
+        aolp.append(phi)
+        depth.append(np.where(hit, t, np.nan))
+        normals.append(n)
+    S = np.eye(4)
+    S[:3, :3] *= r / 0.8
+    modality = Modality(
+        name="thermal",
+        cameras=cams,
+        scale_mat=S,
+        masks=np.stack(masks),
+        stokes=np.stack(stokes).astype(np.float32),
+        aolp=np.stack(aolp).astype(np.float32),
+        kind="stokes",
+    )
+    scene = Scene(root=Path("<ellipsoid>"), meta={"format": "tpmvs-scene/1"}, thermal=modality)
+    return scene, np.stack(normals), np.stack(depth)
+
+
+@pytest.fixture(scope="module")
+def ell():
+    return ellipsoid_scene()
+
+
+def test_emission_dolp_is_the_emission_model_for_warm_and_cold_objects():
+    rng = np.random.default_rng(0)
+    theta = rng.uniform(0, 1.4, (2, 8, 8))
+    masks = np.zeros((2, 8, 8), bool)
+    masks[:, 2:6, 2:6] = True
+    for b in (B_OBJ, 30.0):  # warmer and colder than the room
+        rho = model_dolp(theta, ETA)
+        s0 = np.where(masks, EPS * b + (1 - EPS) * B_ENV, B_ENV)
+        s1 = np.where(masks, rho * EPS * (b - B_ENV), 0.0)
+        st = np.stack([s0, s1, np.zeros_like(s1)], -1)
+        dolp, b_env = ps.emission_dolp(st, masks)
+        assert b_env == pytest.approx(B_ENV)
+        np.testing.assert_allclose(dolp[masks], rho[masks], rtol=1e-9)
+        assert (dolp[~masks] == 0).all()
+
+
+def test_emission_dolp_names_bad_input():
+    with pytest.raises(InputError, match="stokes"):
+        ps.emission_dolp(np.zeros((2, 8, 8, 4)), np.zeros((2, 8, 8), bool))
+    with pytest.raises(InputError, match="background"):
+        ps.emission_dolp(np.zeros((2, 8, 8, 3)), np.ones((2, 8, 8), bool))
+    with pytest.raises(InputError, match="carve_eta"):
+        ps.zenith_maps(np.zeros((2, 8, 8, 3)), np.eye(8, dtype=bool)[None].repeat(2, 0), 1.0)
+
+
+def test_one_normal_candidate_is_the_true_normal(ell):
+    scene, n_true, _ = ell
+    mod = scene.thermal
+    views = ViewSet.from_modality(mod, "cpu", torch.float64)
+    zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
+    cand = ps.normal_candidates(views, torch.as_tensor(mod.aolp, dtype=torch.float64), zen).numpy()
+    m = mod.masks
+    n_true = n_true[m]
+    err = [
+        np.degrees(np.arccos(np.clip((cand[m][:, k : k + 3] * n_true).sum(-1), -1, 1)))
+        for k in (0, 3)
+    ]
+    err = np.minimum(*err)
+    # float32 AoLP/Stokes and the grazing-angle DoLP clip: ~0.1° typical
+    assert np.median(err) < 0.2
+    assert np.percentile(err, 95) < 1.5
+
+
+def test_fused_points_lie_on_the_ellipsoid(ell):
+    scene, _, _ = ell
+    mod = scene.thermal
+    views = ViewSet.from_modality(mod, "cpu", torch.float32)
+    cfg = ps.SweepConfig(eta=ETA, neighbours=4, stride=1)
+    zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
+    cand = ps.normal_candidates(views, torch.as_tensor(mod.aolp), zen)
+    maps = ps.depth_maps(views, cand, cfg)
+    fused = ps.fuse(views, maps, cfg)
+    swept = sum(len(m["depth"]) for m in maps)
+    assert len(fused["points"]) > 0.3 * swept
+    x = fused["points"].double().numpy() * views.scale + views.offset
+    # distance to the ellipsoid, to first order: (|x/a| - 1) / |grad|
+    q = np.linalg.norm(x / AXES, axis=1)
+    g = np.linalg.norm(x / AXES**2, axis=1) / q
+    dist = np.abs(q - 1) / g
+    px = 0.4 / float(views.K[0, 0, 0]) * 1.0  # one pixel at the object's distance (m)
+    assert np.median(dist) < 0.5 * px
+    assert np.percentile(dist, 95) < 2.0 * px
+
+
+class _Sphere:
+    """SDF of a sphere of radius ``r`` (normalised units), for the free-space term."""
+
+    def __init__(self, r):
+        self.r = torch.tensor(float(r), requires_grad=True)
+
+    def sdf(self, x):
+        return x.norm(dim=1) - self.r
+
+
+def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
+    scene, _, _ = ell
+    views = ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
+    # points on the near side of a sphere of radius 0.5, seen from view 0 and view 3
+    o = views.centers[[0, 3]]
+    d = torch.nn.functional.normalize(-o, dim=1)
+    b = (o * d).sum(1)
+    t = -b - torch.sqrt(b * b - ((o * o).sum(1) - 0.25))
+    pts = o + t[:, None] * d
+    fused = {"points": pts, "view": torch.tensor([0, 3])}
+    fs = ps.FreeSpace(views, fused, margin_px=2.0)
+    assert len(fs) == 2
+    assert float(fs.loss(_Sphere(0.5), 256, 0).detach()) == 0.0  # the rays end before the surface
+    big = _Sphere(0.6)  # a filled field: the last part of each segment is inside it
+    loss = fs.loss(big, 4096, 0)
+    assert float(loss.detach()) > 0
+    loss.backward()
+    assert float(big.r.grad) > 0  # descending the loss shrinks the sphere
+    # the same step draws the same points (a resumed run matches an unbroken one)
+    torch.testing.assert_close(fs.sample(64, 7), fs.sample(64, 7))
