@@ -25,7 +25,7 @@ ETA, B_OBJ, B_ENV, EPS = 1.5, 70.0, 50.0, 0.9
 AXES = np.array([0.05, 0.035, 0.028])  # ellipsoid semi-axes (m)
 
 
-def ellipsoid_scene(n_views=12, width=96, height=72, b_obj=B_OBJ):
+def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ):
     """Ellipsoid at the origin, turntable at 20°, Stokes from the emission model."""
     r = AXES.max()
     f = 0.7 * height / 2 / np.tan(np.arcsin(r / 0.4))
@@ -121,7 +121,7 @@ def test_fused_points_lie_on_the_ellipsoid(ell):
     scene, _, _ = ell
     mod = scene.thermal
     views = ViewSet.from_modality(mod, "cpu", torch.float32)
-    cfg = ps.SweepConfig(eta=ETA, neighbours=4, stride=1)
+    cfg = ps.SweepConfig(eta=ETA)  # the defaults
     zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
     cand = ps.normal_candidates(views, torch.as_tensor(mod.aolp), zen)
     maps = ps.depth_maps(views, cand, cfg)

@@ -131,11 +131,12 @@ class SweepConfig:
     """Fine depths around the best coarse one."""
     cap_deg: float = 30.0
     """A neighbour view costs at most this (it may see another surface)."""
-    max_cost_deg: float = 8.0
-    """A depth whose mean cost is above this is dropped."""
+    max_cost_deg: float = 5.0
+    """A depth whose mean cost is above this is dropped (8° kept 3× the points that lie
+    over 3 px inside the object, on grooved)."""
     tol_px: float = 2.0
     """Fusion: depths that agree within this many pixels (at their depth)."""
-    min_agree: int = 2
+    min_agree: int = 3
     """Fusion: other views whose depth maps must agree."""
     chunk: int = 2048
 

@@ -296,6 +296,8 @@ def reconstruct(
         for key in ("warning", "cold_warning"):
             if report.get(key):
                 print(report[key], file=sys.stderr)
+    if run.carve_report is not None:  # tpmvs.recon.polsweep: points swept and kept
+        resolved["carve_report"] = run.carve_report
     atomic_write_bytes(out / "config.json", json.dumps(resolved, indent=2).encode())
     writer = _tensorboard(out) if config.tensorboard else None
     history, rollbacks = [], 0
