@@ -168,3 +168,22 @@ def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
     assert float(big.r.grad) > 0  # descending the loss shrinks the sphere
     # the same step draws the same points (a resumed run matches an unbroken one)
     torch.testing.assert_close(fs.sample(64, 7), fs.sample(64, 7))
+
+
+def test_a_point_behind_a_confirmed_surface_is_dropped(ell):
+    scene, _, _ = ell
+    views = ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
+    cfg = ps.SweepConfig()
+    o, d = views.rays(torch.tensor([0, 0]), torch.tensor([[40.0, 30.0], [60.0, 30.0]]))
+    f = float(views.K[0, 0, 0])
+    z_px = 0.5 / f  # half a normalised unit of depth in pixels' terms, at depth ~1
+    front = o[0] + 0.9 * (o[0].norm()) * d[0]
+    behind = front + 20 * z_px * o[0].norm() * d[0]  # same ray, ~20 px deeper
+    other = o[1] + 0.9 * (o[1].norm()) * d[1]  # another pixel: nothing in front of it
+    x = torch.stack([front, behind, other])
+    vid = torch.tensor([3, 0, 0])  # the front point was found from another view
+    keep = torch.ones(3, dtype=torch.bool)
+    out = ps._behind_others(views, x, vid, keep, cfg, f)
+    assert out.tolist() == [False, True, False]
+    keep[0] = False  # without the confirmed front point nothing is behind anything
+    assert not ps._behind_others(views, x, vid, keep, cfg, f).any()

@@ -243,6 +243,7 @@ def fuse(views: ViewSet, maps: list[dict[str, torch.Tensor]], cfg: SweepConfig) 
             tol = cfg.tol_px * s * xc[:, 2] / f
             agree[sel] += (inside & ((zj - xc[:, 2]).abs() <= tol)).long()
     keep = good & (agree >= cfg.min_agree)
+    keep &= ~_behind_others(views, x, vid, keep, cfg, f)
     cost = torch.cat([m["cost"] for m in maps])
     depth = torch.cat([m["depth"] for m in maps])
     return {"points": x[keep], "view": vid[keep], "depth": depth[keep], "cost": cost[keep]}
@@ -328,3 +329,28 @@ def free_space(
         "seconds": time.perf_counter() - t,
     }
     return term, report
+
+
+def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:
+    """``(N,)`` bool: kept points that lie behind other kept points seen in the same pixel
+    of their own view (by more than ``tol_px``). Such a point's ray would cross a
+    surface the other views confirm; its free segment would tunnel through it."""
+    V, H, W, s = views.n_views, views.height, views.width, cfg.stride
+    hs, ws = (H + s - 1) // s, (W + s - 1) // s
+    out = torch.zeros(len(x), dtype=torch.bool)
+    pts = x[keep]
+    for v in range(V):
+        xc = pts @ views.R[v].T + views.t[v]
+        uv = (xc @ views.K[v].T)[:, :2] / xc[:, 2:].clamp_min(1e-9)
+        px = torch.round(uv / s).long()
+        inside = (px[:, 0] >= 0) & (px[:, 0] < ws) & (px[:, 1] >= 0) & (px[:, 1] < hs)
+        inside &= xc[:, 2] > 0
+        cell = px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1)
+        zbuf = torch.full((hs * ws,), float("inf"), dtype=xc.dtype)
+        zbuf.scatter_reduce_(0, cell[inside], xc[inside, 2], reduce="amin")
+        own = vid[keep] == v
+        tol = cfg.tol_px * s * xc[:, 2] / f
+        behind = own & inside & (xc[:, 2] > zbuf[cell] + tol)
+        idx = torch.nonzero(keep)[:, 0]
+        out[idx[behind]] = True
+    return out
