@@ -8,17 +8,21 @@ fits every depth; the DoLP is what makes depth observable).
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+import trimesh
 
+from test_recon_trainer import tiny
 from tpmvs.data.types import Modality, Scene
 from tpmvs.errors import InputError
 from tpmvs.geometry import normal_azimuth, pixel_grid, pixel_rays, turntable_cameras
 from tpmvs.physics.emission import emission_dolp as model_dolp
 from tpmvs.recon import polsweep as ps
+from tpmvs.recon.trainer import reconstruct
 from tpmvs.render.views import ViewSet
 
 ETA, B_OBJ, B_ENV, EPS = 1.5, 70.0, 50.0, 0.9
@@ -187,3 +191,24 @@ def test_a_point_behind_a_confirmed_surface_is_dropped(ell):
     assert out.tolist() == [False, True, False]
     keep[0] = False  # without the confirmed front point nothing is behind anything
     assert not ps._behind_others(views, x, vid, keep, cfg, f).any()
+
+
+def test_a_run_with_the_carve_term_writes_its_points_and_report(ell, tmp_path):
+    scene, _, _ = ell
+    res = reconstruct(scene, tmp_path, tiny(lambda_carve=50.0, carve_points=64))
+    assert res.steps == 10
+    cfg = json.loads((tmp_path / "config.json").read_text())
+    rep = cfg["carve_report"]
+    assert 0 < rep["kept"] <= rep["swept"]
+    pts = trimesh.load(tmp_path / "carve_points.ply").vertices
+    assert len(pts) == rep["kept"]
+    q = np.linalg.norm(pts / AXES, axis=1)
+    assert np.median(np.abs(q - 1)) < 0.02  # on the ellipsoid, in world coordinates
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert all("carve" in h for h in hist)
+
+
+@pytest.mark.parametrize("bad", [{"lambda_carve": -1.0}, {"lambda_carve": 1.0, "carve_eta": 0.9}])
+def test_bad_carve_options_are_named(ell, tmp_path, bad):
+    with pytest.raises(InputError, match=r"lambda_carve|carve_eta"):
+        reconstruct(ell[0], tmp_path, tiny(**bad))

@@ -322,6 +322,7 @@ def free_space(
     maps = depth_maps(views, normals, cfg)
     fused = fuse(views, maps, cfg)
     term = FreeSpace(views, fused, margin_px, seed)
+    term.points = fused["points"].detach().cpu().double().numpy() * views.scale + views.offset
     report = {
         "swept": int(sum(len(m["depth"]) for m in maps)),
         "kept": int(fused["points"].shape[0]),

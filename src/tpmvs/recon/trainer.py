@@ -15,6 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import nn
 from tqdm import tqdm
@@ -298,6 +299,7 @@ def reconstruct(
                 print(report[key], file=sys.stderr)
     if run.carve_report is not None:  # tpmvs.recon.polsweep: points swept and kept
         resolved["carve_report"] = run.carve_report
+        _write_points(out / "carve_points.ply", run.carve.points)
     atomic_write_bytes(out / "config.json", json.dumps(resolved, indent=2).encode())
     writer = _tensorboard(out) if config.tensorboard else None
     history, rollbacks = [], 0
@@ -407,3 +409,11 @@ def _tensorboard(out: Path):
 
 
 __all__ = ["ReconResult", "reconstruct", "resolve_device"]
+
+
+def _write_points(path: Path, points: np.ndarray) -> None:
+    """The carve term's fused points (world coordinates) as a PLY point cloud."""
+    import trimesh
+
+    data = trimesh.PointCloud(np.asarray(points, dtype=np.float64)).export(file_type="ply")
+    atomic_write_bytes(path, data)
