@@ -1,0 +1,120 @@
+"""How well the polarimetric sweep places surface points (``tpmvs.recon.polsweep``).
+
+For every object of the shape suite (its cached scenes, ``bench_suite.py``): the
+depth maps of all views and their fusion with the default ``SweepConfig``, then
+the fused points against the GT mesh: the share of swept pixels kept, the
+distance to the GT surface in pixels (median, p90), the share more than 3 px
+*inside* the object (those are the points whose free segment would carve the
+true surface) and more than 3 px outside, and the seconds on one thread. With
+``--cavity``, the emitted DoLP over the emission model's, for the pixels whose GT
+point lies inside the cup and for the others (why the cup's opening cannot be
+carved).
+
+    cpuslot python benchmarks/bench_polsweep.py --cache /tmp/s/cache --objects spot cup
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import trimesh
+
+from tpmvs.data.io import load_scene
+from tpmvs.recon import polsweep as ps
+from tpmvs.render.views import ViewSet
+
+
+def pixel_size(views: ViewSet, points: np.ndarray) -> float:
+    """One pixel (world units) at the median distance of ``points`` from the cameras."""
+    c = views.centers.double().numpy() * views.scale + views.offset
+    dist = np.linalg.norm(points[:, None] - c[None], axis=2).min(1)
+    return float(np.median(dist) / views.K[:, 0, 0].mean())
+
+
+def evaluate(folder: Path, cfg: ps.SweepConfig) -> dict:
+    scene = load_scene(folder, modalities=("thermal",))
+    mod = scene.modality("thermal")
+    views = ViewSet.from_modality(mod, "cpu", torch.float32)
+    t = time.process_time()
+    zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, cfg.eta))
+    normals = ps.normal_candidates(views, torch.as_tensor(np.asarray(mod.aolp)), zen)
+    maps = ps.depth_maps(views, normals, cfg)
+    fused = ps.fuse(views, maps, cfg)
+    seconds = time.process_time() - t
+    gt = trimesh.load(folder / "gt" / "mesh.ply")
+    p = fused["points"].double().numpy() * views.scale + views.offset
+    px = pixel_size(views, p)
+    sd = trimesh.proximity.signed_distance(gt, p) / px  # positive inside
+    swept = sum(len(m["depth"]) for m in maps)
+    return {
+        "kept": len(p) / swept,
+        "median_px": float(np.median(np.abs(sd))),
+        "p90_px": float(np.percentile(np.abs(sd), 90)),
+        "inside3": float(np.mean(sd > 3)),
+        "outside3": float(np.mean(sd < -3)),
+        "seconds": seconds,
+    }
+
+
+def cavity_dolp(folder: Path) -> tuple[float, float]:
+    """Median measured/model emitted DoLP (zenith > 20°) of view 0, inside the cup and out."""
+    from tpmvs.physics.emission import emission_dolp
+
+    scene = load_scene(folder, modalities=("thermal",))
+    mod = scene.modality("thermal")
+    views = ViewSet.from_modality(mod, "cpu", torch.float64)
+    gt = trimesh.load(folder / "gt" / "mesh.ply")
+    dolp, _ = ps.emission_dolp(mod.stokes, mod.masks)
+    ys, xs = np.nonzero(mod.masks[0])
+    uv = torch.tensor(np.stack([xs, ys], 1), dtype=torch.float64)
+    o, d = views.rays(torch.zeros(len(uv), dtype=torch.long), uv)
+    ow, d = o.numpy() * views.scale + views.offset, d.numpy()
+    loc, ri, tri = gt.ray.intersects_location(ow, d, multiple_hits=False)
+    th = np.arccos(np.clip(-(gt.face_normals[tri] * d[ri]).sum(1), 0, 1))
+    ratio = dolp[0][ys[ri], xs[ri]] / np.maximum(emission_dolp(th, 1.5), 1e-6)
+    c = gt.bounds.mean(0)
+    r = np.hypot(loc[:, 0] - c[0], loc[:, 1] - c[1])
+    lo, hi = gt.bounds[:, 2]
+    # the stress cup: wall 0.04 of radius 0.3, floor 0.1 of height 0.9 (tpmvs.simulate.stress)
+    r_in, floor = (0.26 + 0.015) / 0.3 * gt.bounds[1, 0], lo + 0.1 / 0.9 * (hi - lo)
+    inner = (r < r_in) & (loc[:, 2] > floor) & (loc[:, 2] < hi - 1e-4)
+    ok = th > np.radians(20)
+    return float(np.median(ratio[inner & ok])), float(np.median(ratio[~inner & ok]))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--cache", default="/tmp/tpmvs-suite/scenes", help="bench_suite's scenes")
+    ap.add_argument("--objects", nargs="+", default=None, help="objects (default: all cached)")
+    ap.add_argument("--tag", default="v24_e20", help="capture tag of the cached scenes")
+    ap.add_argument("--cavity", action="store_true", help="also the cup's DoLP inside and out")
+    args = ap.parse_args()
+    torch.set_num_threads(1)
+    cache = Path(args.cache)
+    names = args.objects or sorted(
+        p.name.split("__")[0] for p in cache.glob(f"*__{args.tag}") if (p / "scene.json").is_file()
+    )
+    cfg = ps.SweepConfig()
+    print("| object | kept | median px | p90 px | >3 px inside | >3 px outside | s (1 thread) |")
+    print("|---|---|---|---|---|---|---|")
+    for name in names:
+        r = evaluate(cache / f"{name}__{args.tag}", cfg)
+        print(
+            f"| {name} | {r['kept']:.2f} | {r['median_px']:.2f} | {r['p90_px']:.2f} | "
+            f"{100 * r['inside3']:.2f} % | {100 * r['outside3']:.2f} % | {r['seconds']:.0f} |",
+            flush=True,
+        )
+    if args.cavity and (cache / f"cup__{args.tag}").is_dir():
+        inner, outer = cavity_dolp(cache / f"cup__{args.tag}")
+        print(
+            f"\ncup, emitted DoLP / model (view 0, zenith > 20°): inside {inner:.2f}, "
+            f"outside {outer:.2f}"
+        )
+
+
+if __name__ == "__main__":
+    main()
