@@ -172,6 +172,14 @@ def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
     assert float(big.r.grad) > 0  # descending the loss shrinks the sphere
     # the same step draws the same points (a resumed run matches an unbroken one)
     torch.testing.assert_close(fs.sample(64, 7), fs.sample(64, 7))
+    # the pull onto the points: zero on the surface, and towards it from either side
+    assert float(fs.surface_loss(_Sphere(0.5), 64, 0).detach()) == pytest.approx(0.0, abs=1e-9)
+    for r, sign in ((0.6, 1.0), (0.4, -1.0)):
+        field = _Sphere(r)
+        pull = fs.surface_loss(field, 64, 0)
+        pull.backward()
+        assert float(pull.detach()) > 0
+        assert sign * float(field.r.grad) > 0  # descending moves r back to 0.5
 
 
 def test_a_point_behind_a_confirmed_surface_is_dropped(ell):

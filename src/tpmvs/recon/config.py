@@ -74,6 +74,9 @@ class TrainConfig:
     depth from the AoLP and DoLP of neighbouring views, then the rays in front of the
     fused points are emptied); carves concavities no silhouette reaches. 0: off. Needs
     Stokes images."""
+    lambda_points: float = 0.0
+    """Weight of the pull of the surface onto the sweep's fused points (a Huber of the
+    SDF at the points, in pixels; needs ``lambda_carve > 0``, which builds them)."""
     carve_points: int = 1024
     """Free-space samples per iteration of the carve term."""
     carve_margin_px: float = 3.0

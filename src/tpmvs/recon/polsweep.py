@@ -268,9 +268,9 @@ class FreeSpace:
         z = torch.einsum("pj,pj->p", views.R[v][:, 2], p) + views.t[v][:, 2]
         f = views.K[v][:, 0, 0]
         t0, _, _, _ = sphere_chord(o, d)
-        self.o, self.d, self.t0 = o, d, t0
+        self.p, self.px = p, z / f  # the points and one pixel at their depth (normalised)
         self.t1 = dist - margin_px * z / f
-        ok = self.t1 > self.t0
+        ok = self.t1 > t0
         self.o, self.d, self.t0, self.t1 = o[ok], d[ok], t0[ok], self.t1[ok]
         self.seed = int(seed)
 
@@ -291,6 +291,22 @@ class FreeSpace:
         if len(self) == 0:
             return self.o.new_zeros(())
         return torch.relu(-field.sdf(self.sample(n, step))).mean()
+
+    def surface_loss(self, field, n: int, step: int, delta_px: float = 1.0) -> torch.Tensor:
+        """Huber of ``f`` at ``n`` fused points, in units of one pixel at their depth,
+        quadratic within ``delta_px``: the surface should pass through the points.
+
+        Two-sided: it also pulls the surface out onto points outside it. On spot a few
+        consistent points between the legs then grow a membrane (observed Chamfer
+        1.6× worse); a one-sided pull (only points over 1 px inside) was no better
+        there (1.4×) and carved the grooves less (``benchmarks/results/suite.md``).
+        """
+        if self.p.shape[0] == 0:
+            return self.p.new_zeros(())
+        gen = torch.Generator(device="cpu").manual_seed(self.seed * 1_000_003 + int(step) + 1)
+        i = torch.randint(self.p.shape[0], (n,), generator=gen).to(self.p.device)
+        r = field.sdf(self.p[i]) / self.px[i]
+        return torch.nn.functional.huber_loss(r, torch.zeros_like(r), delta=delta_px)
 
 
 def zenith_maps(stokes: np.ndarray, masks: np.ndarray, eta: float) -> np.ndarray:
