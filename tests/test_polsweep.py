@@ -216,7 +216,15 @@ def test_a_run_with_the_carve_term_writes_its_points_and_report(ell, tmp_path):
     assert all("carve" in h for h in hist)
 
 
-@pytest.mark.parametrize("bad", [{"lambda_carve": -1.0}, {"lambda_carve": 1.0, "carve_eta": 0.9}])
+@pytest.mark.parametrize(
+    "bad",
+    [
+        {"lambda_carve": -1.0},
+        {"lambda_points": float("nan")},
+        {"lambda_carve": 1.0, "carve_eta": 0.9},
+        {"lambda_points": 1.0, "carve_margin_px": -1.0},
+    ],
+)
 def test_bad_carve_options_are_named(ell, tmp_path, bad):
-    with pytest.raises(InputError, match=r"lambda_carve|carve_eta"):
+    with pytest.raises(InputError, match=r"lambda_carve|lambda_points|carve_eta|carve_margin_px"):
         reconstruct(ell[0], tmp_path, tiny(**bad))

@@ -76,7 +76,7 @@ class TrainConfig:
     Stokes images."""
     lambda_points: float = 0.0
     """Weight of the pull of the surface onto the sweep's fused points (a Huber of the
-    SDF at the points, in pixels; needs ``lambda_carve > 0``, which builds them)."""
+    SDF at the points, in pixels; the sweep runs when either weight is > 0). 0: off."""
     carve_points: int = 1024
     """Free-space samples per iteration of the carve term."""
     carve_margin_px: float = 3.0

@@ -127,10 +127,10 @@ def training_losses(
         fs = carve.loss(field, cfg.carve_points, step)
         total = total + cfg.lambda_carve * fs
         logs["carve"] = float(fs.detach())
-        if cfg.lambda_points > 0:
-            on = carve.surface_loss(field, cfg.carve_points, step)
-            total = total + cfg.lambda_points * on
-            logs["points"] = float(on.detach())
+    if carve is not None and cfg.lambda_points > 0:
+        on = carve.surface_loss(field, cfg.carve_points, step)
+        total = total + cfg.lambda_points * on
+        logs["points"] = float(on.detach())
     logs.update(
         silhouette=float(sil.detach()), eikonal=float(eik.detach()), total=float(total.detach())
     )

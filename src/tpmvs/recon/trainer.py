@@ -164,7 +164,10 @@ class Run:
         elif cfg.visibility not in ("trace", "depth"):
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
         self.carve, self.carve_report = None, None
-        if cfg.lambda_carve > 0:  # depth from AoLP + DoLP across views (tpmvs.recon.polsweep)
+        for name in ("lambda_carve", "lambda_points"):
+            if not getattr(cfg, name) >= 0:
+                raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
+        if cfg.lambda_carve > 0 or cfg.lambda_points > 0:  # depth from AoLP + DoLP (polsweep)
             from tpmvs.recon import polsweep
 
             aolp = getattr(self.method, "aolp", None)
@@ -182,8 +185,6 @@ class Run:
                 cfg.carve_margin_px,
                 cfg.seed,
             )
-        elif cfg.lambda_carve < 0 or cfg.lambda_carve != cfg.lambda_carve:
-            raise InputError("lambda_carve", f"must be >= 0, got {cfg.lambda_carve!r}")
 
     def state(self) -> dict:
         return {
