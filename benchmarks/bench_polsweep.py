@@ -8,7 +8,8 @@ distance to the GT surface in pixels (median, p90), the share more than 3 px
 true surface) and more than 3 px outside, and the seconds on one thread. With
 ``--cavity``, the emitted DoLP over the emission model's, for the pixels whose GT
 point lies inside the cup and for the others (why the cup's opening cannot be
-carved).
+carved). With ``--per-pixel``, view 0's best depths before fusion, from the AoLP
+alone (TSC) and from the AoLP and DoLP (the sweep): the share within 1 px of GT.
 
     cpuslot python benchmarks/bench_polsweep.py --cache /tmp/s/cache --objects spot cup
 """
@@ -86,12 +87,69 @@ def cavity_dolp(folder: Path) -> tuple[float, float]:
     return float(np.median(ratio[inner & ok])), float(np.median(ratio[~inner & ok]))
 
 
+def per_pixel(folder: Path, n: int = 1500) -> tuple[float, float]:
+    """Share of ``n`` random mask pixels of view 0 whose best depth (no fusion) is
+    within 1 px of the GT surface: (AoLP only: the TSC residual over the pixel and its
+    6 neighbours; AoLP + emitted DoLP: the sweep's normal cost)."""
+    from tpmvs.recon.losses import projected_tangents
+    from tpmvs.render.tracing import sphere_chord
+
+    scene = load_scene(folder, modalities=("thermal",))
+    mod = scene.modality("thermal")
+    views = ViewSet.from_modality(mod, "cpu", torch.float64)
+    gt = trimesh.load(folder / "gt" / "mesh.ply")
+    ys, xs = np.nonzero(mod.masks[0])
+    pick = np.random.default_rng(0).permutation(len(ys))[:n]
+    ys, xs = ys[pick], xs[pick]
+    uv = torch.tensor(np.stack([xs, ys], 1), dtype=torch.float64)
+    o, d = views.rays(torch.zeros(len(uv), dtype=torch.long), uv)
+    ow = o.numpy() * views.scale + views.offset
+    loc, ri, _ = gt.ray.intersects_location(ow, d.numpy(), multiple_hits=False)
+    depth = np.full(len(uv), np.nan)
+    depth[ri] = np.linalg.norm(loc - ow[ri], axis=1) / views.scale
+    px = np.nanmedian(depth) / float(views.K[0, 0, 0])
+    cfg = ps.SweepConfig()
+    ids = torch.cat([torch.zeros(1, dtype=torch.long), ps.neighbours(views, cfg.neighbours)[0]])
+    t0, t1, _, _ = sphere_chord(o, d)
+    ts = t0[:, None] + (t1 - t0)[:, None] * torch.linspace(0, 1, 384, dtype=torch.float64)
+    # AoLP only: smallest eigenvalue of the tangents' scatter (the best TSC residual)
+    aolp = torch.as_tensor(np.asarray(mod.aolp), dtype=torch.float64)
+    m = views.masks.to(torch.float64)
+    dbl = torch.stack([m * torch.cos(2 * aolp), m * torch.sin(2 * aolp), m], -1)
+    x = (o[:, None] + ts[..., None] * d[:, None]).reshape(-1, 3)
+    xc = torch.einsum("kij,mj->mki", views.R[ids], x) + views.t[ids][None]
+    h = torch.einsum("kij,mkj->mki", views.K[ids], xc)
+    c = ps._gather(dbl, ids, h[..., :2] / xc[..., 2:].clamp_min(1e-9))
+    w = (c[..., 2] > 0.5).to(torch.float64)
+    t = projected_tangents(0.5 * torch.atan2(c[..., 1], c[..., 0]), views.R[ids])
+    scatter = torch.einsum("pk,pki,pkj->pij", w, t, t) / w.sum(1).clamp_min(1)[:, None, None]
+    lam = torch.linalg.eigvalsh(scatter)[:, 0]
+    lam = torch.where((w[:, 0] > 0) & (w.sum(1) >= 3), lam, torch.full_like(lam, 9.0))
+    best_a = ts.gather(1, lam.reshape(len(uv), -1).argmin(1, keepdim=True))[:, 0].numpy()
+    # AoLP + DoLP: the sweep itself
+    zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, cfg.eta))
+    normals = ps.normal_candidates(views, aolp, zen)
+    maps = torch.cat([normals, views.masks[..., None].to(normals.dtype)], -1)
+    nref = normals[0, torch.as_tensor(ys), torch.as_tensor(xs)]
+    best_n, _ = ps._sweep(views, maps, 0, ids[1:], uv, nref, cfg)
+    ok = ~np.isnan(depth)
+    return (
+        float(np.mean(np.abs(best_a - depth)[ok] < px)),
+        float(np.mean(np.abs(best_n.numpy() - depth)[ok] < px)),
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--cache", default="/tmp/tpmvs-suite/scenes", help="bench_suite's scenes")
     ap.add_argument("--objects", nargs="+", default=None, help="objects (default: all cached)")
     ap.add_argument("--tag", default="v24_e20", help="capture tag of the cached scenes")
     ap.add_argument("--cavity", action="store_true", help="also the cup's DoLP inside and out")
+    ap.add_argument(
+        "--per-pixel",
+        action="store_true",
+        help="also view 0's best depths without fusion, AoLP only against AoLP + DoLP",
+    )
     args = ap.parse_args()
     torch.set_num_threads(1)
     cache = Path(args.cache)
@@ -108,6 +166,11 @@ def main() -> None:
             f"{100 * r['inside3']:.2f} % | {100 * r['outside3']:.2f} % | {r['seconds']:.0f} |",
             flush=True,
         )
+    if args.per_pixel:
+        print("\n| object | within 1 px, AoLP only | within 1 px, AoLP + DoLP |\n|---|---|---|")
+        for name in names:
+            a, n = per_pixel(cache / f"{name}__{args.tag}")
+            print(f"| {name} | {100 * a:.0f} % | {100 * n:.0f} % |", flush=True)
     if args.cavity and (cache / f"cup__{args.tag}").is_dir():
         inner, outer = cavity_dolp(cache / f"cup__{args.tag}")
         print(
