@@ -87,6 +87,29 @@ def cavity_dolp(folder: Path) -> tuple[float, float]:
     return float(np.median(ratio[inner & ok])), float(np.median(ratio[~inner & ok]))
 
 
+def zenith_error(folder: Path, eta: float = 1.5) -> tuple[float, float]:
+    """Median |θ − θ_GT| (degrees) over view 0's mask: from the raw DoLP, and from the
+    emitted DoLP (the room's radiance taken out), both inverted for ``eta``."""
+    from tpmvs.physics.emission import emission_zenith_from_dolp
+    from tpmvs.polarimetry.stokes import dolp as raw_dolp
+
+    scene = load_scene(folder, modalities=("thermal",))
+    mod = scene.modality("thermal")
+    views = ViewSet.from_modality(mod, "cpu", torch.float64)
+    n = np.load(folder / "gt" / "thermal_normals" / "000.npy").reshape(mod.height, mod.width, 3)
+    h, w = mod.height, mod.width
+    uv = np.stack(np.meshgrid(np.arange(w), np.arange(h)), -1).reshape(-1, 2)
+    _, d = views.rays(torch.zeros(len(uv), dtype=torch.long), torch.tensor(uv, dtype=torch.float64))
+    cos = -(n.reshape(-1, 3) * d.numpy()).sum(1).reshape(h, w)
+    gt = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    m = np.asarray(mod.masks[0], bool)
+    top = 0.999 * (eta**2 - 1) / (eta**2 + 1)
+    raw = np.clip(np.asarray(raw_dolp(np.asarray(mod.stokes[0], np.float64))), 0, top)
+    theta_raw = np.degrees(emission_zenith_from_dolp(raw, eta))
+    theta = np.degrees(ps.zenith_maps(mod.stokes, mod.masks, eta)[0])
+    return float(np.median(np.abs(theta_raw - gt)[m])), float(np.median(np.abs(theta - gt)[m]))
+
+
 def per_pixel(folder: Path, n: int = 1500) -> tuple[float, float]:
     """Share of ``n`` random mask pixels of view 0 whose best depth (no fusion) is
     within 1 px of the GT surface: (AoLP only: the TSC residual over the pixel and its
@@ -167,10 +190,17 @@ def main() -> None:
             flush=True,
         )
     if args.per_pixel:
-        print("\n| object | within 1 px, AoLP only | within 1 px, AoLP + DoLP |\n|---|---|---|")
+        print(
+            "\n| object | within 1 px, AoLP only | within 1 px, AoLP + DoLP "
+            "| zenith error, raw DoLP | zenith error, emitted DoLP |\n|---|---|---|---|---|"
+        )
         for name in names:
             a, n = per_pixel(cache / f"{name}__{args.tag}")
-            print(f"| {name} | {100 * a:.0f} % | {100 * n:.0f} % |", flush=True)
+            zr, ze = zenith_error(cache / f"{name}__{args.tag}")
+            print(
+                f"| {name} | {100 * a:.0f} % | {100 * n:.0f} % | {zr:.1f}° | {ze:.1f}° |",
+                flush=True,
+            )
     if args.cavity and (cache / f"cup__{args.tag}").is_dir():
         inner, outer = cavity_dolp(cache / f"cup__{args.tag}")
         print(
