@@ -213,20 +213,21 @@ def fuse(views: ViewSet, maps: list[dict[str, torch.Tensor]], cfg: SweepConfig) 
     V, H, W, s = views.n_views, views.height, views.width, cfg.stride
     # per view a dense (H/s, W/s) map of camera-frame z of the swept points (inf: none)
     hs, ws = (H + s - 1) // s, (W + s - 1) // s
-    zmap = torch.full((V, hs * ws), float("inf"), dtype=views.K.dtype)
+    dev = views.K.device
+    zmap = torch.full((V, hs * ws), float("inf"), dtype=views.K.dtype, device=dev)
     pts, vid, good = [], [], []
     for v, m in enumerate(maps):
         ok = m["cost"] <= cfg.max_cost_deg
-        o, d = views.rays(torch.full((len(m["uv"]),), v), m["uv"])
+        o, d = views.rays(torch.full((len(m["uv"]),), v, device=dev), m["uv"])
         x = o + m["depth"][:, None] * d
         z = (x @ views.R[v].T + views.t[v])[:, 2]
         cell = (m["uv"][:, 1].long() // s) * ws + m["uv"][:, 0].long() // s
         zmap[v, cell[ok]] = z[ok]
         pts.append(x)
-        vid.append(torch.full((len(x),), v))
+        vid.append(torch.full((len(x),), v, device=dev))
         good.append(ok)
     x, vid, good = torch.cat(pts), torch.cat(vid), torch.cat(good)
-    agree = torch.zeros(len(x), dtype=torch.long)
+    agree = torch.zeros(len(x), dtype=torch.long, device=dev)
     f = float(views.K[:, 0, 0].mean())
     nb = neighbours(views, cfg.neighbours)
     for v in range(V):
@@ -258,6 +259,10 @@ class FreeSpace:
     ``mean(relu(−f(x)))`` at random points of random segments. A surface that is
     already right costs nothing (the points lie on it, the margin keeps noise out),
     and a filled concavity pays until it is carved.
+
+    Known failure: raising the field at free points raises it inside the object too,
+    where no term holds it negative; with ``lambda_carve=200`` the suite's sphere
+    became a hollow shell (``benchmarks/results/suite.md``). Hence it is off in ``fast``.
     """
 
     def __init__(self, views: ViewSet, fused: dict, margin_px: float, seed: int = 0) -> None:
@@ -354,7 +359,7 @@ def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:
     surface the other views confirm; its free segment would tunnel through it."""
     V, H, W, s = views.n_views, views.height, views.width, cfg.stride
     hs, ws = (H + s - 1) // s, (W + s - 1) // s
-    out = torch.zeros(len(x), dtype=torch.bool)
+    out = torch.zeros(len(x), dtype=torch.bool, device=x.device)
     pts = x[keep]
     for v in range(V):
         xc = pts @ views.R[v].T + views.t[v]
@@ -363,7 +368,7 @@ def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:
         inside = (px[:, 0] >= 0) & (px[:, 0] < ws) & (px[:, 1] >= 0) & (px[:, 1] < hs)
         inside &= xc[:, 2] > 0
         cell = px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1)
-        zbuf = torch.full((hs * ws,), float("inf"), dtype=xc.dtype)
+        zbuf = torch.full((hs * ws,), float("inf"), dtype=xc.dtype, device=xc.device)
         zbuf.scatter_reduce_(0, cell[inside], xc[inside, 2], reduce="amin")
         own = vid[keep] == v
         tol = cfg.tol_px * s * xc[:, 2] / f
