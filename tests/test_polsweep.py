@@ -172,15 +172,6 @@ def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
     assert float(big.r.grad) > 0  # descending the loss shrinks the sphere
     # the same step draws the same points (a resumed run matches an unbroken one)
     torch.testing.assert_close(fs.sample(64, 7), fs.sample(64, 7))
-    # the occupied band behind the points: free on the true surface, and it grows a
-    # field whose surface lies inside the points
-    assert fs.set_band(3) == 6
-    assert float(fs.loss(_Sphere(0.5), 256, 0).detach()) == 0.0
-    small = _Sphere(0.45)
-    band = fs.loss(small, 256, 0)
-    band.backward()
-    assert float(band.detach()) > 0 and float(small.r.grad) < 0  # descending grows it
-    fs.q = None
     # the pull onto the points: zero on the surface, and towards it from either side
     assert float(fs.surface_loss(_Sphere(0.5), 64, 0).detach()) == pytest.approx(0.0, abs=1e-9)
     for r, sign in ((0.6, 1.0), (0.4, -1.0)):

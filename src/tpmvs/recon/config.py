@@ -81,9 +81,6 @@ class TrainConfig:
     """Free-space samples per iteration of the carve term."""
     carve_margin_px: float = 3.0
     """The free segment ends this many pixels (at the point's depth) before the point."""
-    carve_band_px: float = 0.0
-    """With ``lambda_carve``: also hold the field negative from 1 to this many pixels
-    behind the fused points (0: off)."""
     carve_eta: float = 1.5
     """Refractive index for the carve term's DoLP → zenith inversion."""
     lambda_tv: float = 0.0

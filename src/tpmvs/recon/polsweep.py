@@ -274,7 +274,6 @@ class FreeSpace:
         f = views.K[v][:, 0, 0]
         t0, _, _, _ = sphere_chord(o, d)
         self.p, self.px = p, z / f  # the points and one pixel at their depth (normalised)
-        self.cam = o
         self.t1 = dist - margin_px * z / f
         ok = self.t1 > t0
         self.o, self.d, self.t0, self.t1 = o[ok], d[ok], t0[ok], self.t1[ok]
@@ -282,16 +281,6 @@ class FreeSpace:
 
     def __len__(self) -> int:
         return int(self.o.shape[0])
-
-    def set_band(self, band_px: float) -> int:
-        """Hold the field negative just behind the points: at ``p + u d`` for ``u`` of
-        1 to ``band_px`` pixels (at the point's depth), ``loss`` adds ``mean(relu(f))``,
-        the occupied side of each free segment. Returns the number of band points."""
-        steps = torch.arange(1, int(band_px) + 1, dtype=self.p.dtype, device=self.p.device)
-        d = torch.nn.functional.normalize(self.p - self.cam, dim=1)
-        q = self.p[:, None] + (steps[None, :, None] * self.px[:, None, None]) * d[:, None]
-        self.q = q.reshape(-1, 3)
-        return int(self.q.shape[0])
 
     def sample(self, n: int, step: int) -> torch.Tensor:
         """``(n, 3)`` random points of random free segments (a function of ``step``, so a
@@ -303,17 +292,10 @@ class FreeSpace:
         return self.o[i] + t[:, None] * self.d[i]
 
     def loss(self, field, n: int, step: int) -> torch.Tensor:
-        """``mean(relu(−f))`` at ``n`` free-space points of iteration ``step``, plus
-        ``mean(relu(f))`` at ``n`` band points when :meth:`set_band` made them."""
+        """``mean(relu(−f))`` at ``n`` free-space points of iteration ``step``."""
         if len(self) == 0:
             return self.o.new_zeros(())
-        free = torch.relu(-field.sdf(self.sample(n, step))).mean()
-        q = getattr(self, "q", None)
-        if q is None or q.shape[0] == 0:
-            return free
-        gen = torch.Generator(device="cpu").manual_seed(self.seed * 1_000_003 + int(step) + 2)
-        i = torch.randint(q.shape[0], (n,), generator=gen).to(q.device)
-        return free + torch.relu(field.sdf(q[i])).mean()
+        return torch.relu(-field.sdf(self.sample(n, step))).mean()
 
     def surface_loss(self, field, n: int, step: int, delta_px: float = 1.0) -> torch.Tensor:
         """Huber of ``f`` at ``n`` fused points, in units of one pixel at their depth,
@@ -344,19 +326,12 @@ def zenith_maps(stokes: np.ndarray, masks: np.ndarray, eta: float) -> np.ndarray
 
 
 def free_space(
-    modality,
-    views: ViewSet,
-    aolp: torch.Tensor,
-    cfg: SweepConfig,
-    margin_px: float,
-    seed: int = 0,
-    band_px: float = 0.0,
+    modality, views: ViewSet, aolp: torch.Tensor, cfg: SweepConfig, margin_px: float, seed: int = 0
 ) -> tuple[FreeSpace, dict]:
     """Sweep, fuse and build the :class:`FreeSpace` term of a modality with Stokes images.
 
     ``aolp`` is the AoLP the data term fits (after any phase flips). Returns the term
-    and a small report (points swept, kept, seconds). ``band_px`` ≥ 1 also holds
-    the field negative up to that many pixels behind the points (:meth:`FreeSpace.set_band`).
+    and a small report (points swept, kept, seconds).
     """
     import time
 
@@ -369,12 +344,10 @@ def free_space(
     fused = fuse(views, maps, cfg)
     term = FreeSpace(views, fused, margin_px, seed)
     term.points = fused["points"].detach().cpu().double().numpy() * views.scale + views.offset
-    band = term.set_band(band_px) if band_px >= 1 else 0
     report = {
         "swept": int(sum(len(m["depth"]) for m in maps)),
         "kept": int(fused["points"].shape[0]),
         "segments": len(term),
-        "band": band,
         "seconds": time.perf_counter() - t,
     }
     return term, report

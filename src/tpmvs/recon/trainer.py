@@ -184,7 +184,6 @@ class Run:
                 polsweep.SweepConfig(eta=cfg.carve_eta),
                 cfg.carve_margin_px,
                 cfg.seed,
-                cfg.carve_band_px,
             )
 
     def state(self) -> dict:
