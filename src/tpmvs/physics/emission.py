@@ -64,6 +64,12 @@ def emission_dolp(theta: Any, eta: Any) -> Any:
 def emission_zenith_from_dolp(dolp: Any, eta: Any) -> Any:
     """Inverse of :func:`emission_dolp` in θ, in closed form.
 
+    ``dolp`` is the DoLP of the emission alone. A thermal image's DoLP also holds the
+    reflected room, which lowers it; take the room out first
+    (:func:`tpmvs.recon.polsweep.emission_dolp`: ``|s12| / |s0 − B_env|``). Fed the
+    raw DoLP of an object at 45 °C in a 23 °C room, this returns a zenith 16–20°
+    too low (``benchmarks/bench_polsweep.py --per-pixel``).
+
     With ``x = sin²θ``, ``a = (η + 1/η)²``, ``b = (η − 1/η)²``, squaring Eq. 17
     gives ``A x² + B x + C = 0`` with ``A = (b + ρa)² − 16ρ²``,
     ``B = 4ρ(1 + η²)(4ρ − b − ρa)``, ``C = 4ρ²(η² − 1)²``; of its two roots the
