@@ -54,6 +54,9 @@ def emission_dolp(stokes: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, fl
         )
     if masks.all() or not masks.any():
         raise InputError("masks", "need object and background pixels to read the room's radiance")
+    bad = [v for v in range(len(masks)) if not np.isfinite(stokes[v][masks[v]]).all()]
+    if bad:
+        raise InputError("stokes", f"non-finite Stokes values inside the mask of view(s) {bad}")
     s0 = stokes[..., 0]
     b_env = float(np.median(s0[~masks]))
     contrast = np.abs(s0 - b_env)
@@ -94,25 +97,6 @@ def neighbours(views: ViewSet, count: int) -> torch.Tensor:
     cos.fill_diagonal_(-2.0)
     count = min(count, views.n_views - 1)
     return torch.topk(cos, count, dim=1).indices
-
-
-def _gather(maps: torch.Tensor, ids: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
-    """Bilinear ``maps[ids]`` (maps ``(V, H, W, C)``) at ``uv`` ``(M, K, 2)``, ``ids`` ``(K,)``."""
-    _, H, W, C = maps.shape
-    u = uv[..., 0].clamp(0, W - 1)
-    v = uv[..., 1].clamp(0, H - 1)
-    u0 = u.floor().long().clamp(max=W - 2)
-    v0 = v.floor().long().clamp(max=H - 2)
-    fu, fv = (u - u0)[..., None], (v - v0)[..., None]
-    flat = maps.reshape(maps.shape[0], H * W, C)
-    vid = ids[None].expand_as(u0)
-
-    def at(dv, du):
-        return flat[vid, (v0 + dv) * W + (u0 + du)]
-
-    return (at(0, 0) * (1 - fu) + at(0, 1) * fu) * (1 - fv) + (
-        at(1, 0) * (1 - fu) + at(1, 1) * fu
-    ) * fv
 
 
 @dataclass
@@ -173,7 +157,7 @@ def _costs(views, maps, ids, o, d, ts, nref, cap):
     xc = torch.einsum("kij,mj->mki", views.R[ids], x) + views.t[ids][None]
     h = torch.einsum("kij,mkj->mki", views.K[ids], xc)
     uv = h[..., :2] / xc[..., 2:].clamp_min(1e-9)
-    c = _gather(maps, ids, uv)
+    c = views.bilinear(maps, uv, ids)
     inside = (c[..., 6] > 0.99) & (xc[..., 2] > 0)
     inside &= (uv[..., 0] >= 0) & (uv[..., 0] <= views.width - 1)
     inside &= (uv[..., 1] >= 0) & (uv[..., 1] <= views.height - 1)
@@ -336,7 +320,9 @@ def free_space(
     import time
 
     if modality.stokes is None:
-        raise InputError("lambda_carve", "the carve term needs Stokes images (DoLP)")
+        raise InputError(
+            "lambda_carve", "lambda_carve and lambda_points need Stokes images (the DoLP)"
+        )
     t = time.perf_counter()
     zen = torch.as_tensor(zenith_maps(modality.stokes, modality.masks, cfg.eta))
     normals = normal_candidates(views, aolp.to(views.K.device), zen.to(views.K.device))

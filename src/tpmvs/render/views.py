@@ -134,11 +134,14 @@ class ViewSet:
         v = px[..., 1].clamp(0, self.height - 1)
         return v * self.width + u, inside
 
-    def bilinear(self, maps: torch.Tensor, uv: torch.Tensor) -> torch.Tensor:
+    def bilinear(
+        self, maps: torch.Tensor, uv: torch.Tensor, view_ids: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Bilinear interpolation of per-view maps ``(V, H, W, C)`` at ``uv`` ``(M, V, 2)``.
 
         Pixel centres sit at integer ``(u, v)`` (SPEC §1); coordinates are clamped
-        to the image. Returns ``(M, V, C)``.
+        to the image. Returns ``(M, V, C)``. With ``view_ids`` ``(K,)``, ``uv`` is
+        ``(M, K, 2)`` in those views only, and the result ``(M, K, C)``.
         """
         V, H, W = self.n_views, self.height, self.width
         u = uv[..., 0].clamp(0, W - 1)
@@ -147,7 +150,8 @@ class ViewSet:
         v0 = v.floor().long().clamp(max=H - 2) if H > 1 else v.long() * 0
         fu, fv = (u - u0)[..., None], (v - v0)[..., None]
         m = maps.reshape(V, H * W, -1)
-        vid = torch.arange(V, device=uv.device).expand_as(u0)
+        ids = torch.arange(V, device=uv.device) if view_ids is None else view_ids
+        vid = ids.expand_as(u0)
         u1, v1 = (u0 + 1).clamp(max=W - 1), (v0 + 1).clamp(max=H - 1)
 
         def at(vv, uu):
