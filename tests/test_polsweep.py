@@ -99,6 +99,12 @@ def test_emission_dolp_names_bad_input():
         ps.emission_dolp(np.zeros((2, 8, 8, 4)), np.zeros((2, 8, 8), bool))
     with pytest.raises(InputError, match="background"):
         ps.emission_dolp(np.zeros((2, 8, 8, 3)), np.ones((2, 8, 8), bool))
+    st = np.ones((2, 8, 8, 3))
+    st[1, 3, 3, 2] = np.nan
+    masks = np.zeros((2, 8, 8), bool)
+    masks[:, 2:6, 2:6] = True
+    with pytest.raises(InputError, match=r"non-finite Stokes.*view\(s\) \[1\]"):
+        ps.emission_dolp(st, masks)
     with pytest.raises(InputError, match="carve_eta"):
         ps.zenith_maps(np.zeros((2, 8, 8, 3)), np.eye(8, dtype=bool)[None].repeat(2, 0), 1.0)
 

@@ -172,7 +172,10 @@ class Run:
 
             aolp = getattr(self.method, "aolp", None)
             if aolp is None:
-                raise InputError("lambda_carve", f"method {cfg.method!r} has no AoLP to sweep")
+                raise InputError(
+                    "lambda_carve",
+                    f"lambda_carve and lambda_points need an AoLP; method {cfg.method!r} has none",
+                )
             if not cfg.carve_margin_px >= 0 or cfg.carve_points < 1:
                 raise InputError(
                     "carve_margin_px", "carve_margin_px must be >= 0 and carve_points >= 1"
@@ -409,12 +412,12 @@ def _tensorboard(out: Path):
     return SummaryWriter(str(out / "tb"))
 
 
-__all__ = ["ReconResult", "reconstruct", "resolve_device"]
-
-
 def _write_points(path: Path, points: np.ndarray) -> None:
     """The carve term's fused points (world coordinates) as a PLY point cloud."""
     import trimesh
 
     data = trimesh.PointCloud(np.asarray(points, dtype=np.float64)).export(file_type="ply")
     atomic_write_bytes(path, data)
+
+
+__all__ = ["ReconResult", "reconstruct", "resolve_device"]
