@@ -29,9 +29,9 @@ ETA, B_OBJ, B_ENV, EPS = 1.5, 70.0, 50.0, 0.9
 AXES = np.array([0.05, 0.035, 0.028])  # ellipsoid semi-axes (m)
 
 
-def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ):
+def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ, axes=AXES):
     """Ellipsoid at the origin, turntable at 20°, Stokes from the emission model."""
-    r = AXES.max()
+    r = axes.max()
     f = 0.7 * height / 2 / np.tan(np.arcsin(r / 0.4))
     K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
     cams = turntable_cameras(n_views, 0.4, 20.0, K, width, height)
@@ -39,13 +39,13 @@ def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ):
     masks, stokes, aolp, depth, normals = [], [], [], [], []
     for cam in cams:
         o, d = pixel_rays(uv, cam.K, cam.R, cam.t)
-        oa, da = o / AXES, d / AXES
+        oa, da = o / axes, d / axes
         a, b, c = (da * da).sum(-1), (oa * da).sum(-1), (oa * oa).sum(-1) - 1
         disc = b * b - a * c
         hit = disc > 0
         t = (-b - np.sqrt(np.clip(disc, 0, None))) / a
         x = o + t[..., None] * d
-        n = x / AXES**2
+        n = x / axes**2
         n /= np.linalg.norm(n, axis=-1, keepdims=True)
         phi = np.where(hit, normal_azimuth(n @ cam.R.T), 0.0)
         theta = np.arccos(np.clip(-(n * d).sum(-1), 0, 1))
@@ -146,6 +146,43 @@ def test_fused_points_lie_on_the_ellipsoid(ell):
     px = 0.4 / float(views.K[0, 0, 0]) * 1.0  # one pixel at the object's distance (m)
     assert np.median(dist) < 0.5 * px
     assert np.percentile(dist, 95) < 2.0 * px
+
+
+def test_first_basin_takes_the_nearest_consistent_depth():
+    inf = 30.0
+    # two minima: the near one within the slack of the far one, then not; one minimum
+    cost = torch.tensor(
+        [
+            [inf, 9.0, 2.5, 2.0, 9.0, inf, 1.0, 4.0],
+            [inf, 9.0, 4.5, 4.0, 9.0, inf, 1.0, 4.0],
+            [inf, inf, inf, 7.0, 3.0, 5.0, inf, inf],
+        ]
+    )
+    assert ps._first_basin(cost, 2.0).tolist() == [3, 6, 4]
+    # a slack of 0 is the global minimum
+    assert ps._first_basin(cost, 0.0).tolist() == cost.argmin(1).tolist()
+
+
+@pytest.mark.parametrize("axes", [AXES, np.full(3, 0.04)], ids=["ellipsoid", "sphere"])
+def test_fused_points_are_the_first_surface_along_their_own_ray(axes):
+    """The far side of a convex object fits the views' normals too (on a sphere most of
+    all); a point there would give a free segment through the object."""
+    scene, _, _ = ellipsoid_scene(axes=axes)
+    mod = scene.thermal
+    views = ViewSet.from_modality(mod, "cpu", torch.float32)
+    cfg = ps.SweepConfig(eta=ETA)
+    zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
+    cand = ps.normal_candidates(views, torch.as_tensor(mod.aolp), zen)
+    fused = ps.fuse(views, ps.depth_maps(views, cand, cfg), cfg)
+    x = fused["points"].double().numpy() * views.scale + views.offset
+    c = views.centers[fused["view"]].double().numpy() * views.scale + views.offset
+    d = (x - c) / np.linalg.norm(x - c, axis=1, keepdims=True)
+    oa, da = c / axes, d / axes
+    a, b, q = (da * da).sum(1), (oa * da).sum(1), (oa * oa).sum(1) - 1
+    first = (-b - np.sqrt(np.clip(b * b - a * q, 0, None))) / a  # the near root
+    px = 0.4 / float(views.K[0, 0, 0])
+    behind = (np.linalg.norm(x - c, axis=1) - first) / px
+    assert behind.max() < 3.0, f"{np.mean(behind > 3):.1%} of the points lie on the far side"
 
 
 class _Sphere:

@@ -130,6 +130,10 @@ class TrainConfig:
     """With ``largest_component``, also keep every other connected component with at
     least this share of the largest one's faces (1: the largest only). Thin parts whose
     link to the body the field lost (a rod seen only against the body) survive."""
+    silhouette_components: bool = False
+    """With ``largest_component``, also keep every component that alone covers mask
+    pixels in at least two views (:func:`tpmvs.recon.mesh.needed_components`): a thin
+    part cut from the body stays, a shell enclosed by it or a floater does not."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
     seed: int = 0

@@ -56,6 +56,7 @@ def extract_mesh(
     largest_component: bool = True,
     progress: bool = False,
     component_share: float = 1.0,
+    silhouettes: tuple | None = None,
 ) -> trimesh.Trimesh:
     """Zero level set of ``field`` as a mesh in **world units**.
 
@@ -66,6 +67,9 @@ def extract_mesh(
         largest_component: keep only the connected component with most faces.
         component_share: with ``largest_component``, also keep the components with at
             least this share of the largest one's faces (1: the largest only).
+        silhouettes: ``(cameras, masks)`` in world units: with ``largest_component``,
+            also keep the components that :func:`needed_components` finds the
+            silhouettes need (thin parts cut from the body).
         progress: tqdm bar over grid blocks.
 
     Raises:
@@ -85,9 +89,83 @@ def extract_mesh(
         parts = mesh.split(only_watertight=False)
         if len(parts) > 1:
             big = max(len(m.faces) for m in parts)
-            keep = [m for m in parts if len(m.faces) >= component_share * big]
+            share = [len(m.faces) >= component_share * big for m in parts]
+            if silhouettes is not None:
+                need = needed_components(parts, *silhouettes)
+                share = [a or b for a, b in zip(share, need)]
+            keep = [m for m, k in zip(parts, share) if k]
             mesh = keep[0] if len(keep) == 1 else trimesh.util.concatenate(keep)
     return mesh
+
+
+def needed_components(
+    parts: list[trimesh.Trimesh],
+    cameras,
+    masks: np.ndarray,
+    min_pixels: int = 4,
+    min_views: int = 2,
+    min_inside: float = 0.5,
+    stride: int = 1,
+) -> list[bool]:
+    """Which components of a split mesh the silhouettes need, besides the largest.
+
+    A component is needed where it alone covers mask pixels: in at least ``min_views``
+    views, at least ``min_pixels`` mask pixels whose ray hits it and misses the
+    largest component. And it must lie inside the masks: averaged over the views, at
+    least ``min_inside`` of its vertices project into the masks (dilated by one
+    pixel). A rod that the field cut from its body is needed (it covers its own
+    silhouette); a shell enclosed by the body, a blob hidden behind it, a floater
+    outside the masks and a sheet beside a thin part that only some views see in
+    front of it are not. The largest component is always needed.
+
+    On the suite's spindle, the rod cut from the base had 0.76 of its vertices inside
+    the masks; two sheets beside its top 0.16 and 0.09, and the misshapen blob above
+    the bottle's neck 0.37 (``benchmarks/results/suite.md``).
+
+    Args:
+        parts: the components (world units), as :meth:`trimesh.Trimesh.split` gives.
+        cameras: one camera (``K``, ``R``, ``t``, world to camera) per mask.
+        masks: ``(V, H, W)`` bool object masks.
+        stride: every ``stride``-th pixel in both directions is cast (the counts are of
+            cast pixels).
+    """
+    from scipy.ndimage import binary_dilation
+
+    from tpmvs.geometry import pixel_rays
+
+    sizes = [len(m.faces) for m in parts]
+    main = int(np.argmax(sizes))
+    need = [i == main for i in range(len(parts))]
+    if len(parts) < 2:
+        return need
+    whole = trimesh.util.concatenate(parts)
+    owner = np.repeat(np.arange(len(parts)), sizes)  # face → component
+    body = parts[main]
+    views_hit = np.zeros(len(parts), dtype=int)
+    inside = np.zeros(len(parts))
+    for cam, mask in zip(cameras, np.asarray(masks, bool)):
+        grown = binary_dilation(mask)
+        K, R, t = (np.asarray(a, dtype=np.float64) for a in (cam.K, cam.R, cam.t))
+        for i, part in enumerate(parts):
+            xc = part.vertices @ R.T + t
+            h = xc @ K.T
+            u, v = (np.round(h[:, :2] / np.maximum(h[:, 2:], 1e-12)).astype(int)).T
+            ok = (u >= 0) & (u < mask.shape[1]) & (v >= 0) & (v < mask.shape[0]) & (xc[:, 2] > 0)
+            ok[ok] = grown[v[ok], u[ok]]
+            inside[i] += ok.mean() / len(masks)
+        ys, xs = np.nonzero(mask[::stride, ::stride])
+        if len(ys) == 0:
+            continue
+        uv = np.stack([xs * stride, ys * stride], 1).astype(np.float64)
+        o, d = pixel_rays(uv, np.asarray(cam.K), np.asarray(cam.R), np.asarray(cam.t))
+        tri = whole.ray.intersects_first(o, d)
+        on_body = body.ray.intersects_any(o, d)
+        alone = (tri >= 0) & ~on_body
+        counts = np.bincount(owner[tri[alone]], minlength=len(parts))
+        views_hit += counts >= min_pixels
+    return [
+        n or (int(h) >= min_views and f >= min_inside) for n, h, f in zip(need, views_hit, inside)
+    ]
 
 
 def write_mesh(mesh: trimesh.Trimesh, path: Path | str) -> None:

@@ -118,6 +118,9 @@ class SweepConfig:
     max_cost_deg: float = 5.0
     """A depth whose mean cost is above this is dropped (8° kept 3× the points that lie
     over 3 px inside the object, on grooved)."""
+    slack_deg: float = 2.0
+    """A ray's depth is the best of the nearest samples within this of its lowest cost
+    (the first surface along the ray, not the far side of a convex object)."""
     tol_px: float = 2.0
     """Fusion: depths that agree within this many pixels (at their depth)."""
     min_agree: int = 3
@@ -173,13 +176,32 @@ def _costs(views, maps, ids, o, d, ts, nref, cap):
     return best.reshape(B, S)
 
 
+def _first_basin(cost: torch.Tensor, slack: float) -> torch.Tensor:
+    """``(B,)`` index of the best sample of the nearest run of samples within ``slack``
+    degrees of the ray's lowest cost.
+
+    The visible surface is the first consistent depth along the ray. On a convex object
+    the far side fits the views' normals too (on the sphere, 27 % of the global minima
+    lay on the back, 73 px behind the front); a free segment to such a point tunnels
+    through the object and hollows it.
+    """
+    B, S = cost.shape
+    near = cost <= cost.min(1, keepdim=True).values + slack
+    k = torch.arange(S, device=cost.device).expand(B, S)
+    first = torch.where(near, k, S).min(1, keepdim=True).values
+    # the run ends at the first sample after ``first`` that is not near
+    end = torch.where((k > first) & ~near, k, S).min(1, keepdim=True).values
+    run = (k >= first) & (k < end)
+    return torch.where(run, cost, torch.full_like(cost, float("inf"))).argmin(1)
+
+
 def _sweep(views, maps, ref, ids, uv, nref, cfg):
     o, d = views.rays(torch.full((len(uv),), ref, device=uv.device), uv)
     t0, t1, _, _ = sphere_chord(o, d)
     lin = torch.linspace(0, 1, cfg.samples, dtype=o.dtype, device=o.device)
     ts = t0[:, None] + (t1 - t0)[:, None] * lin[None]
     cost = _costs(views, maps, ids, o, d, ts, nref, cfg.cap_deg)
-    i = cost.argmin(1)
+    i = _first_basin(cost, cfg.slack_deg)
     step = (t1 - t0) / max(cfg.samples - 1, 1)
     fine = torch.linspace(-1, 1, cfg.refine, dtype=o.dtype, device=o.device)
     ts2 = ts.gather(1, i[:, None]) + step[:, None] * fine[None]
@@ -244,9 +266,11 @@ class FreeSpace:
     already right costs nothing (the points lie on it, the margin keeps noise out),
     and a filled concavity pays until it is carved.
 
-    Known failure: raising the field at free points raises it inside the object too,
-    where no term holds it negative; with ``lambda_carve=200`` the suite's sphere
-    became a hollow shell (``benchmarks/results/suite.md``). Hence it is off in ``fast``.
+    The points must be the first surface along their own rays: a point on the far
+    side of a convex object gives a segment through it. Before :func:`_first_basin`
+    and the 3×3 occlusion test of :func:`fuse`, 27 % of the sphere's points lay there
+    and ``lambda_carve=200`` hollowed it (observed Chamfer 32× ``fast``'s); now none
+    does, and the sphere is 1.03× (``benchmarks/results/suite.md``).
     """
 
     def __init__(self, views: ViewSet, fused: dict, margin_px: float, seed: int = 0) -> None:
@@ -340,8 +364,8 @@ def free_space(
 
 
 def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:
-    """``(N,)`` bool: kept points that lie behind other kept points seen in the same pixel
-    of their own view (by more than ``tol_px``). Such a point's ray would cross a
+    """``(N,)`` bool: kept points that lie behind other kept points seen in the same or an
+    adjacent cell of their own view (by more than ``tol_px``). Such a point's ray would cross a
     surface the other views confirm; its free segment would tunnel through it."""
     V, H, W, s = views.n_views, views.height, views.width, cfg.stride
     hs, ws = (H + s - 1) // s, (W + s - 1) // s
@@ -356,6 +380,10 @@ def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:
         cell = px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1)
         zbuf = torch.full((hs * ws,), float("inf"), dtype=xc.dtype, device=xc.device)
         zbuf.scatter_reduce_(0, cell[inside], xc[inside, 2], reduce="amin")
+        # the nearest point of the 3×3 cells around: a far-side point whose own pixel
+        # holds no front point is still caught by its neighbours' (it costs a rim of
+        # points along occluding edges, which only carve less)
+        zbuf = -torch.nn.functional.max_pool2d(-zbuf.view(1, hs, ws), 3, 1, 1).view(-1)
         own = vid[keep] == v
         tol = cfg.tol_px * s * xc[:, 2] / f
         behind = own & inside & (xc[:, 2] > zbuf[cell] + tol)

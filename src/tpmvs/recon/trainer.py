@@ -394,6 +394,9 @@ def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
         config.largest_component,
         progress=config.progress,
         component_share=config.component_share,
+        silhouettes=(run.modality.cameras, run.modality.masks)
+        if config.silhouette_components
+        else None,
     )
     write_mesh(mesh, out / "mesh.ply")
     if config.normal_maps:
