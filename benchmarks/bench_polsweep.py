@@ -4,8 +4,10 @@ For every object of the shape suite (its cached scenes, ``bench_suite.py``): the
 depth maps of all views and their fusion with the default ``SweepConfig``, then
 the fused points against the GT mesh: the share of swept pixels kept, the
 distance to the GT surface in pixels (median, p90), the share more than 3 px
-*inside* the object (those are the points whose free segment would carve the
-true surface) and more than 3 px outside, and the seconds on one thread. With
+*inside* the object and more than 3 px outside, the share more than 3 px behind
+the first GT surface along the point's own ray (the far side: such a point's free
+segment crosses the object; a point just inside the surface carves its skin),
+and the seconds on one thread. With
 ``--cavity``, the emitted DoLP over the emission model's, for the pixels whose GT
 point lies inside the cup and for the others (why the cup's opening cannot be
 carved). With ``--per-pixel``, view 0's best depths before fusion, from the AoLP
@@ -51,7 +53,17 @@ def evaluate(folder: Path, cfg: ps.SweepConfig) -> dict:
     px = pixel_size(views, p)
     sd = trimesh.proximity.signed_distance(gt, p) / px  # positive inside
     swept = sum(len(m["depth"]) for m in maps)
+    # the far side: how far behind its own ray's first GT hit a point lies (its free
+    # segment would cross the object)
+    c = views.centers[fused["view"]].double().numpy() * views.scale + views.offset
+    ray = p - c
+    dist = np.linalg.norm(ray, axis=1)
+    loc, ri, _ = gt.ray.intersects_location(c, ray / dist[:, None], multiple_hits=False)
+    first = dist.copy()
+    first[ri] = np.linalg.norm(loc - c[ri], axis=1)
     return {
+        "far3": float(np.mean((dist - first) / px > 3)),
+        "points": len(p),
         "kept": len(p) / swept,
         "median_px": float(np.median(np.abs(sd))),
         "p90_px": float(np.percentile(np.abs(sd), 90)),
@@ -180,13 +192,17 @@ def main() -> None:
         p.name.split("__")[0] for p in cache.glob(f"*__{args.tag}") if (p / "scene.json").is_file()
     )
     cfg = ps.SweepConfig()
-    print("| object | kept | median px | p90 px | >3 px inside | >3 px outside | s (1 thread) |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| object | points | kept | median px | p90 px | >3 px inside | >3 px outside "
+        "| far side > 3 px | s (1 thread) |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     for name in names:
         r = evaluate(cache / f"{name}__{args.tag}", cfg)
         print(
-            f"| {name} | {r['kept']:.2f} | {r['median_px']:.2f} | {r['p90_px']:.2f} | "
-            f"{100 * r['inside3']:.2f} % | {100 * r['outside3']:.2f} % | {r['seconds']:.0f} |",
+            f"| {name} | {r['points']} | {r['kept']:.2f} | {r['median_px']:.2f} | "
+            f"{r['p90_px']:.2f} | {100 * r['inside3']:.2f} % | {100 * r['outside3']:.2f} % | "
+            f"{100 * r['far3']:.2f} % | {r['seconds']:.0f} |",
             flush=True,
         )
     if args.per_pixel:

@@ -271,3 +271,18 @@ def test_a_run_with_the_carve_term_writes_its_points_and_report(ell, tmp_path):
 def test_bad_carve_options_are_named(ell, tmp_path, bad):
     with pytest.raises(InputError, match=r"lambda_carve|lambda_points|carve_eta|carve_margin_px"):
         reconstruct(ell[0], tmp_path, tiny(**bad))
+
+
+def test_without_stokes_the_carve_term_is_skipped_with_a_warning(ell, tmp_path, capsys):
+    """``fast`` has the term on; a scene of AoLP maps only (MVAS's) still reconstructs."""
+    import dataclasses
+
+    scene, _, _ = ell
+    maps_only = dataclasses.replace(scene.thermal, stokes=None, kind="aolp_png")
+    scene = dataclasses.replace(scene, thermal=maps_only)
+    res = reconstruct(scene, tmp_path, tiny(lambda_carve=50.0, carve_points=64))
+    assert res.steps == 10
+    rep = json.loads((tmp_path / "config.json").read_text())["carve_report"]
+    assert rep["skipped"] is True and "Stokes" in rep["warning"]
+    assert not (tmp_path / "carve_points.ply").exists()
+    assert "depth from polarization needs Stokes" in capsys.readouterr().err

@@ -73,7 +73,8 @@ class TrainConfig:
     """Weight of the free-space term from the polarimetric sweep (``tpmvs.recon.polsweep``:
     depth from the AoLP and DoLP of neighbouring views, then the rays in front of the
     fused points are emptied); carves concavities no silhouette reaches. 0: off. Needs
-    Stokes images."""
+    Stokes images: on a scene of AoLP maps only it is skipped with a warning (and the
+    reason in ``config.json`` → ``carve_report``)."""
     lambda_points: float = 0.0
     """Weight of the pull of the surface onto the sweep's fused points (a Huber of the
     SDF at the points, in pixels; the sweep runs when either weight is > 0). 0: off."""
@@ -266,6 +267,10 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     depth_every=25,
     tsc_weighting="reliability",
     phase="pixel",  # cold objects, temperature gradients; warm ones unchanged (phase.md)
+    # depth from the DoLP empties the rays to the surface: the bottle's neck, grooves (suite.md)
+    lambda_carve=200.0,
+    carve_margin_px=5.0,
+    silhouette_components=True,  # a thin part the field cut from the body stays (suite.md)
     trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
     vis=VisibilityConfig(n_steps=16),
     mesh_resolution=256,

@@ -167,7 +167,15 @@ class Run:
         for name in ("lambda_carve", "lambda_points"):
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
-        if cfg.lambda_carve > 0 or cfg.lambda_points > 0:  # depth from AoLP + DoLP (polsweep)
+        carve = cfg.lambda_carve > 0 or cfg.lambda_points > 0
+        if carve and self.modality.stokes is None:  # AoLP maps only: no DoLP, no depth
+            carve = False
+            self.carve_report = {
+                "skipped": True,
+                "warning": "lambda_carve/lambda_points skipped: the scene has AoLP maps only; "
+                "depth from polarization needs Stokes images (the DoLP)",
+            }
+        if carve:  # depth from AoLP + DoLP (polsweep)
             from tpmvs.recon import polsweep
 
             aolp = getattr(self.method, "aolp", None)
@@ -303,7 +311,10 @@ def reconstruct(
                 print(report[key], file=sys.stderr)
     if run.carve_report is not None:  # tpmvs.recon.polsweep: points swept and kept
         resolved["carve_report"] = run.carve_report
-        _write_points(out / "carve_points.ply", run.carve.points)
+        if run.carve is not None:
+            _write_points(out / "carve_points.ply", run.carve.points)
+        if run.carve_report.get("warning"):
+            print(run.carve_report["warning"], file=sys.stderr)
     atomic_write_bytes(out / "config.json", json.dumps(resolved, indent=2).encode())
     writer = _tensorboard(out) if config.tensorboard else None
     history, rollbacks = [], 0
@@ -419,7 +430,12 @@ def _write_points(path: Path, points: np.ndarray) -> None:
     """The carve term's fused points (world coordinates) as a PLY point cloud."""
     import trimesh
 
-    data = trimesh.PointCloud(np.asarray(points, dtype=np.float64)).export(file_type="ply")
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(points) == 0:  # trimesh cannot write an empty cloud; a valid PLY with none
+        data = b"ply\nformat ascii 1.0\nelement vertex 0\nproperty double x\n"
+        data += b"property double y\nproperty double z\nend_header\n"
+    else:
+        data = trimesh.PointCloud(points).export(file_type="ply")
     atomic_write_bytes(path, data)
 
 
