@@ -131,7 +131,7 @@ def needed_components(
     """
     from scipy.ndimage import binary_dilation
 
-    from tpmvs.geometry import pixel_rays
+    from tpmvs.geometry import pixel_rays, project
 
     sizes = [len(m.faces) for m in parts]
     main = int(np.argmax(sizes))
@@ -147,11 +147,14 @@ def needed_components(
         grown = binary_dilation(mask)
         K, R, t = (np.asarray(a, dtype=np.float64) for a in (cam.K, cam.R, cam.t))
         for i, part in enumerate(parts):
-            xc = part.vertices @ R.T + t
-            h = xc @ K.T
-            u, v = (np.round(h[:, :2] / np.maximum(h[:, 2:], 1e-12)).astype(int)).T
-            ok = (u >= 0) & (u < mask.shape[1]) & (v >= 0) & (v < mask.shape[0]) & (xc[:, 2] > 0)
-            ok[ok] = grown[v[ok], u[ok]]
+            if i == main:  # always kept; its vertices are most of the mesh's
+                continue
+            uv, depth = project(part.vertices, K, R, t)
+            ok = depth > 0
+            u, v = np.round(uv[ok]).astype(int).T
+            ok[ok] = (u >= 0) & (u < mask.shape[1]) & (v >= 0) & (v < mask.shape[0])
+            u, v = np.round(uv[ok]).astype(int).T
+            ok[ok] = grown[v, u]
             inside[i] += ok.mean() / len(masks)
         ys, xs = np.nonzero(mask[::stride, ::stride])
         if len(ys) == 0:
@@ -164,7 +167,7 @@ def needed_components(
         counts = np.bincount(owner[tri[alone]], minlength=len(parts))
         views_hit += counts >= min_pixels
     return [
-        n or (int(h) >= min_views and f >= min_inside) for n, h, f in zip(need, views_hit, inside)
+        bool(n or (h >= min_views and f >= min_inside)) for n, h, f in zip(need, views_hit, inside)
     ]
 
 
