@@ -105,6 +105,14 @@ def test_emission_dolp_names_bad_input():
     masks[:, 2:6, 2:6] = True
     with pytest.raises(InputError, match=r"non-finite Stokes.*view\(s\) \[1\]"):
         ps.emission_dolp(st, masks)
+    # a dead pixel outside the masks is ignored; all of them dead is an error
+    st = np.where(masks[..., None], 2.0, 1.0) * np.ones((2, 8, 8, 3))
+    st[0, 0, 0, 0] = np.nan
+    dolp, b_env = ps.emission_dolp(st, masks)
+    assert b_env == 1.0 and np.isfinite(dolp).all()
+    st[:, ~masks[0], 0] = np.nan
+    with pytest.raises(InputError, match="no finite s0 in the background"):
+        ps.emission_dolp(st, masks)
     with pytest.raises(InputError, match="carve_eta"):
         ps.zenith_maps(np.zeros((2, 8, 8, 3)), np.eye(8, dtype=bool)[None].repeat(2, 0), 1.0)
 
@@ -286,3 +294,29 @@ def test_without_stokes_the_carve_term_is_skipped_with_a_warning(ell, tmp_path, 
     assert rep["skipped"] is True and "Stokes" in rep["warning"]
     assert not (tmp_path / "carve_points.ply").exists()
     assert "depth from polarization needs Stokes" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("method", ["idr", "mvas"])
+def test_the_baselines_run_without_the_carve_term(ell, tmp_path, method):
+    """``fast`` has the term on, and ``tpmvs benchmark`` gives the baselines the same
+    preset: IDR has no AoLP, and MVAS reads visible light, whose DoLP is not the
+    emission's. Both run, without the term, and say why in ``config.json``."""
+    import dataclasses
+
+    import tpmvs.baselines  # noqa: F401  (registers mvas and idr)
+
+    scene, _, _ = ell
+    st = scene.thermal.stokes.copy()
+    st[..., 0] += np.linspace(0.0, 5.0, st.shape[2], dtype=np.float32)  # IDR needs shading
+    scene = dataclasses.replace(scene, thermal=dataclasses.replace(scene.thermal, stokes=st))
+    if method == "mvas":  # the thermal images standing in for a visible modality
+        scene = dataclasses.replace(
+            scene, visible=dataclasses.replace(scene.thermal, name="visible"), thermal=None
+        )
+    cfg = tiny(lambda_carve=50.0, carve_points=64, method=method)
+    cfg = cfg.replace(modality="visible" if method == "mvas" else "thermal")
+    res = reconstruct(scene, tmp_path, cfg)
+    assert res.steps == 10
+    rep = json.loads((tmp_path / "config.json").read_text())["carve_report"]
+    assert rep["skipped"] is True and method in rep["reason"]
+    assert not (tmp_path / "carve_points.ply").exists()

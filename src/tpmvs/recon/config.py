@@ -74,7 +74,8 @@ class TrainConfig:
     depth from the AoLP and DoLP of neighbouring views, then the rays in front of the
     fused points are emptied); carves concavities no silhouette reaches. 0: off. Needs
     Stokes images: on a scene of AoLP maps only it is skipped with a warning (and the
-    reason in ``config.json`` → ``carve_report``)."""
+    reason in ``config.json`` → ``carve_report``). It belongs to ``method="tpmvs"`` on
+    thermal images; the baselines (``mvas``, ``idr``) run without it."""
     lambda_points: float = 0.0
     """Weight of the pull of the surface onto the sweep's fused points (a Huber of the
     SDF at the points, in pixels; the sweep runs when either weight is > 0). 0: off."""

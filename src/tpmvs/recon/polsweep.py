@@ -39,8 +39,8 @@ from tpmvs.render.views import ViewSet
 def emission_dolp(stokes: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, float]:
     """DoLP of the emitted part ``|s12| / |s0 − B_env|`` and the room's radiance ``B_env``.
 
-    ``B_env`` is the median ``s0`` of the background pixels of all views (the room
-    seen past the object). Pixels within 1 % of ``B_env`` (no contrast) read 0.
+    ``B_env`` is the median ``s0`` of the finite background pixels of all views (the
+    room seen past the object). Pixels within 1 % of ``B_env`` (no contrast) read 0.
 
     Args:
         stokes: ``(V, H, W, 3)`` linear Stokes images.
@@ -58,7 +58,11 @@ def emission_dolp(stokes: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, fl
     if bad:
         raise InputError("stokes", f"non-finite Stokes values inside the mask of view(s) {bad}")
     s0 = stokes[..., 0]
-    b_env = float(np.median(s0[~masks]))
+    room = s0[~masks]
+    room = room[np.isfinite(room)]  # a dead pixel of the background says nothing
+    if room.size == 0:
+        raise InputError("stokes", "no finite s0 in the background to read the room's radiance")
+    b_env = float(np.median(room))
     contrast = np.abs(s0 - b_env)
     s12 = np.hypot(stokes[..., 1], stokes[..., 2])
     ok = contrast > 0.01 * max(abs(b_env), 1e-12)
@@ -270,7 +274,7 @@ class FreeSpace:
     side of a convex object gives a segment through it. Before :func:`_first_basin`
     and the 3×3 occlusion test of :func:`fuse`, 27 % of the sphere's points lay there
     and ``lambda_carve=200`` hollowed it (observed Chamfer 32× ``fast``'s); now none
-    does, and the sphere is 1.03× (``benchmarks/results/suite.md``).
+    lies more than 5 px behind the front, and the sphere is 1.03× (``benchmarks/results/suite.md``).
     """
 
     def __init__(self, views: ViewSet, fused: dict, margin_px: float, seed: int = 0) -> None:

@@ -168,22 +168,26 @@ class Run:
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
         carve = cfg.lambda_carve > 0 or cfg.lambda_points > 0
-        if carve and self.modality.stokes is None:  # AoLP maps only: no DoLP, no depth
+        if carve and (cfg.method != "tpmvs" or self.modality.name != "thermal"):
+            # the sweep reads the DoLP as thermal emission's: a part of the thermal TSC
+            # method, not of the baselines that `tpmvs benchmark` runs with the same preset
             carve = False
             self.carve_report = {
                 "skipped": True,
-                "warning": "lambda_carve/lambda_points skipped: the scene has AoLP maps only; "
-                "depth from polarization needs Stokes images (the DoLP)",
+                "reason": f"lambda_carve/lambda_points belong to method 'tpmvs' on thermal "
+                f"images; method {cfg.method!r} on {self.modality.name!r} runs without them",
             }
+        if carve and self.modality.stokes is None:  # AoLP maps only: no DoLP, no depth
+            carve = False
+            msg = (
+                "lambda_carve/lambda_points skipped: the scene has AoLP maps only; "
+                "depth from polarization needs Stokes images (the DoLP)"
+            )
+            self.carve_report = {"skipped": True, "reason": msg, "warning": msg}
         if carve:  # depth from AoLP + DoLP (polsweep)
             from tpmvs.recon import polsweep
 
-            aolp = getattr(self.method, "aolp", None)
-            if aolp is None:
-                raise InputError(
-                    "lambda_carve",
-                    f"lambda_carve and lambda_points need an AoLP; method {cfg.method!r} has none",
-                )
+            aolp = self.method.aolp  # TSCMethod's, after any phase flips
             if not cfg.carve_margin_px >= 0 or cfg.carve_points < 1:
                 raise InputError(
                     "carve_margin_px", "carve_margin_px must be >= 0 and carve_points >= 1"
