@@ -1,7 +1,7 @@
 #!/bin/bash
-# What the carve term and silhouette components cost `fast` in time: the same scene
-# reconstructed by `fast` as it is and by `fast` with both off (as before the sixth
-# session), one after the other on an otherwise idle box, default threads, in the
+# What the carve term, the pull and silhouette components cost `fast` in time: the same
+# scene reconstructed by `fast` as it is and by `fast` with all three off (as before the
+# sixth session), one after the other on an otherwise idle box, default threads, in the
 # order old, new, old, new (so a drift in the box's speed shows). Prints wall seconds
 # and the new/old ratio.
 #
@@ -18,7 +18,7 @@ run() {  # label, extra args
   t1=$(date +%s.%N)
   python -c "print(f'{$t1 - $t0:.1f}')"
 }
-old=(--set lambda_carve=0 --set silhouette_components=false)
+old=(--set lambda_carve=0 --set lambda_points=0 --set silhouette_components=false)
 o1=$(run old1 "${old[@]}")
 n1=$(run new1)
 o2=$(run old2 "${old[@]}")

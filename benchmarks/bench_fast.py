@@ -92,7 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="fast")
     ap.add_argument("--minutes", type=float, default=9.0, help="training wall minutes")
     ap.add_argument("--eval-at", type=float, nargs="+", default=[1, 2, 4, 6, 9])
-    ap.add_argument("--set", nargs="*", default=[], help="config overrides key=value")
+    ap.add_argument(
+        "--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+        help="config overrides; repeatable, several per flag (--set a=1 b=2 --set c=3)",
+    )  # fmt: skip
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument(
         "--clock",

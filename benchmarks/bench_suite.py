@@ -302,7 +302,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="fast", help="reconstruction preset (default: fast)")
     ap.add_argument("--objects", nargs="+", default=None, help="objects to run (default: all)")
-    ap.add_argument("--set", nargs="*", default=[], help="config overrides KEY=VALUE")
+    ap.add_argument(
+        "--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+        help="config overrides; repeatable, several per flag (--set a=1 b=2 --set c=3)",
+    )  # fmt: skip
     ap.add_argument("--views", type=int, default=24, help="views per scene (default: 24)")
     ap.add_argument(
         "--elevations", type=float, nargs="+", default=[20.0],

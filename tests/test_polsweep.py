@@ -267,6 +267,24 @@ def test_a_run_with_the_carve_term_writes_its_points_and_report(ell, tmp_path):
     assert all("carve" in h for h in hist)
 
 
+def test_the_pull_follows_its_schedule(ell, tmp_path):
+    """``lambda_points`` holds, falls linearly over ``points_fade`` and is off from
+    ``points_until`` on (closed form); in a run, the log has the term only before."""
+    from tpmvs.recon.config import TrainConfig
+    from tpmvs.recon.step import points_weight
+
+    cfg = TrainConfig(lambda_points=0.2, points_until=0.6, points_fade=0.2)
+    got = [points_weight(cfg, s) for s in (0.0, 0.4, 0.5, 0.55, 0.6, 0.9)]
+    assert got == pytest.approx([0.2, 0.2, 0.1, 0.05, 0.0, 0.0])
+    assert points_weight(cfg.replace(points_fade=0.0), 0.59) == 0.2  # a step at until
+    assert points_weight(TrainConfig(lambda_points=0.3), 0.999) == 0.3  # default: always on
+    scene, _, _ = ell
+    reconstruct(scene, tmp_path, tiny(lambda_points=1.0, points_until=0.5, carve_points=64))
+    hist = json.loads((tmp_path / "history.json").read_text())
+    assert len(hist) == 10
+    assert [("points" in h) for h in hist] == [True] * 5 + [False] * 5
+
+
 @pytest.mark.parametrize(
     "bad",
     [
@@ -274,10 +292,13 @@ def test_a_run_with_the_carve_term_writes_its_points_and_report(ell, tmp_path):
         {"lambda_points": float("nan")},
         {"lambda_carve": 1.0, "carve_eta": 0.9},
         {"lambda_points": 1.0, "carve_margin_px": -1.0},
+        {"lambda_points": 1.0, "points_fade": -0.1},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):
-    with pytest.raises(InputError, match=r"lambda_carve|lambda_points|carve_eta|carve_margin_px"):
+    with pytest.raises(
+        InputError, match=r"lambda_carve|lambda_points|points_fade|carve_eta|carve_margin_px"
+    ):
         reconstruct(ell[0], tmp_path, tiny(**bad))
 
 

@@ -79,6 +79,13 @@ class TrainConfig:
     lambda_points: float = 0.0
     """Weight of the pull of the surface onto the sweep's fused points (a Huber of the
     SDF at the points, in pixels; the sweep runs when either weight is > 0). 0: off."""
+    points_until: float = 1.0
+    """Share of the training steps after which ``lambda_points`` is off (1: never). The
+    pull places the surface in concavities early; without it at the end, the normals
+    follow the TSC term alone (the points are noisier than the AoLP's normals)."""
+    points_fade: float = 0.0
+    """The pull's weight falls linearly to 0 over this share of the steps before
+    ``points_until`` (0: it stops at once)."""
     carve_points: int = 1024
     """Free-space samples per iteration of the carve term."""
     carve_margin_px: float = 3.0
@@ -271,6 +278,10 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     # depth from the DoLP empties the rays to the surface: the bottle's neck, grooves (suite.md)
     lambda_carve=200.0,
     carve_margin_px=5.0,
+    # and pulls the surface onto the fused points for the first half: grooves, gaps
+    lambda_points=0.1,
+    points_until=0.6,
+    points_fade=0.2,
     silhouette_components=True,  # a thin part the field cut from the body stays (suite.md)
     trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
     vis=VisibilityConfig(n_steps=16),

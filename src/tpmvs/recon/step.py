@@ -37,6 +37,16 @@ def schedule(cfg: TrainConfig, epoch: int) -> Weights:
     return Weights(silhouette=lam, alpha=alpha, eikonal=cfg.lambda_eikonal)
 
 
+def points_weight(cfg: TrainConfig, progress: float) -> float:
+    """``lambda_points`` at ``progress`` (share of the steps done): full, then a linear
+    fall over ``points_fade`` to 0 at ``points_until``, and 0 after."""
+    if progress >= cfg.points_until:
+        return 0.0
+    if cfg.points_fade <= 0:
+        return cfg.lambda_points
+    return cfg.lambda_points * min(1.0, (cfg.points_until - progress) / cfg.points_fade)
+
+
 def make_batch(views: ViewSet, sampler: PixelSampler, n: int) -> PixelBatch:
     """Sample ``n`` pixels and their normalised rays on the views' device."""
     vid, flat = sampler.sample(n)
@@ -98,6 +108,7 @@ def training_losses(
     depth_vis=None,
     carve=None,
     step: int = 0,
+    progress: float = 0.0,
 ) -> tuple[torch.Tensor, dict[str, float], int]:
     """Total loss of one iteration.
 
@@ -105,7 +116,8 @@ def training_losses(
         ``total`` (scalar tensor), the named terms as floats (unweighted, plus
         ``hits``, the fraction of in-mask pixels whose ray hits), and the number
         of surface points. ``carve`` is the ``lambda_carve`` term
-        (:class:`tpmvs.recon.polsweep.FreeSpace`), or None; ``step`` seeds its samples.
+        (:class:`tpmvs.recon.polsweep.FreeSpace`), or None; ``step`` seeds its samples;
+        ``progress`` (the share of training done) sets ``lambda_points``' schedule.
     """
     w = schedule(cfg, epoch)
     batch = make_batch(views, sampler, cfg.batch_pixels)
@@ -127,9 +139,10 @@ def training_losses(
         fs = carve.loss(field, cfg.carve_points, step)
         total = total + cfg.lambda_carve * fs
         logs["carve"] = float(fs.detach())
-    if carve is not None and cfg.lambda_points > 0:
+    lam_points = points_weight(cfg, progress)
+    if carve is not None and lam_points > 0:
         on = carve.surface_loss(field, cfg.carve_points, step)
-        total = total + cfg.lambda_points * on
+        total = total + lam_points * on
         logs["points"] = float(on.detach())
     logs.update(
         silhouette=float(sil.detach()), eikonal=float(eik.detach()), total=float(total.detach())
