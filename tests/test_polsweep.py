@@ -293,11 +293,13 @@ def test_the_pull_follows_its_schedule(ell, tmp_path):
         {"lambda_carve": 1.0, "carve_eta": 0.9},
         {"lambda_points": 1.0, "carve_margin_px": -1.0},
         {"lambda_points": 1.0, "points_fade": -0.1},
+        {"lambda_points": 1.0, "points_until": float("nan")},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):
     with pytest.raises(
-        InputError, match=r"lambda_carve|lambda_points|points_fade|carve_eta|carve_margin_px"
+        InputError,
+        match=r"lambda_carve|lambda_points|points_until|points_fade|carve_eta|carve_margin_px",
     ):
         reconstruct(ell[0], tmp_path, tiny(**bad))
 

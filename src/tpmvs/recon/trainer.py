@@ -164,7 +164,7 @@ class Run:
         elif cfg.visibility not in ("trace", "depth"):
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
         self.carve, self.carve_report = None, None
-        for name in ("lambda_carve", "lambda_points", "points_fade"):
+        for name in ("lambda_carve", "lambda_points", "points_until", "points_fade"):
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
         carve = cfg.lambda_carve > 0 or cfg.lambda_points > 0
