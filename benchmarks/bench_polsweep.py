@@ -27,6 +27,7 @@ import torch
 import trimesh
 
 from tpmvs.data.io import load_scene
+from tpmvs.recon import phase as ph
 from tpmvs.recon import polsweep as ps
 from tpmvs.render.views import ViewSet
 
@@ -38,16 +39,22 @@ def pixel_size(views: ViewSet, points: np.ndarray) -> float:
     return float(np.median(dist) / views.K[:, 0, 0].mean())
 
 
-def evaluate(folder: Path, cfg: ps.SweepConfig) -> dict:
+def evaluate(folder: Path, cfg: ps.SweepConfig, phase: str = "pixel") -> dict:
     scene = load_scene(folder, modalities=("thermal",))
     mod = scene.modality("thermal")
     views = ViewSet.from_modality(mod, "cpu", torch.float32)
     t = time.process_time()
     zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, cfg.eta))
-    normals = ps.normal_candidates(views, torch.as_tensor(np.asarray(mod.aolp)), zen)
+    # the AoLP the trainer hands the sweep: `fast`'s phase rule turns reflection-dominated
+    # pixels by 90° (an object colder than the room: all of them)
+    signs = ph.phase_signs(mod.stokes, mod.masks, phase)
+    aolp = np.asarray(ph.flip_aolp(np.asarray(mod.aolp), signs))
+    normals = ps.normal_candidates(views, torch.as_tensor(aolp), zen)
     maps = ps.depth_maps(views, normals, cfg)
     fused = ps.fuse(views, maps, cfg)
     seconds = time.process_time() - t
+    if len(fused["points"]) == 0:
+        return {"points": 0, "kept": 0.0, "seconds": seconds}
     gt = trimesh.load(folder / "gt" / "mesh.ply")
     p = fused["points"].double().numpy() * views.scale + views.offset
     px = pixel_size(views, p)
@@ -181,6 +188,10 @@ def main() -> None:
     ap.add_argument("--tag", default="v24_e20", help="capture tag of the cached scenes")
     ap.add_argument("--cavity", action="store_true", help="also the cup's DoLP inside and out")
     ap.add_argument(
+        "--phase", default="pixel", choices=["emission", "scene", "pixel"],
+        help="phase rule applied to the AoLP before the sweep (default: pixel, as in fast)",
+    )  # fmt: skip
+    ap.add_argument(
         "--per-pixel",
         action="store_true",
         help="also view 0's best depths without fusion, AoLP only against AoLP + DoLP",
@@ -198,7 +209,10 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|---|")
     for name in names:
-        r = evaluate(cache / f"{name}__{args.tag}", cfg)
+        r = evaluate(cache / f"{name}__{args.tag}", cfg, args.phase)
+        if r["points"] == 0:
+            print(f"| {name} | 0 | 0.00 | — | — | — | — | — | {r['seconds']:.0f} |", flush=True)
+            continue
         print(
             f"| {name} | {r['points']} | {r['kept']:.2f} | {r['median_px']:.2f} | "
             f"{r['p90_px']:.2f} | {100 * r['inside3']:.2f} % | {100 * r['outside3']:.2f} % | "
