@@ -285,6 +285,28 @@ def test_the_pull_follows_its_schedule(ell, tmp_path):
     assert [("points" in h) for h in hist] == [True] * 5 + [False] * 5
 
 
+def test_few_points_shrink_the_carve_weights(ell, tmp_path):
+    """``carve_ref_points``: the weight is kept / ref below ref (closed form), and 1 at or
+    above it, where the run is the same as without the rule (identity)."""
+    scene, _, _ = ell
+    cfg = tiny(lambda_carve=50.0, lambda_points=1.0, carve_points=64)
+    runs = {}
+    for name, ref in (("off", 0), ("low", 1), ("high", 10**9)):
+        reconstruct(scene, tmp_path / name, cfg.replace(carve_ref_points=ref))
+        rep = json.loads((tmp_path / name / "config.json").read_text())["carve_report"]
+        runs[name] = rep, json.loads((tmp_path / name / "history.json").read_text())
+    kept = runs["off"][0]["kept"]
+    assert kept > 1
+    assert runs["off"][0]["weight"] == runs["low"][0]["weight"] == 1.0
+    assert runs["high"][0]["weight"] == pytest.approx(kept / 10**9)
+
+    def losses(hist):
+        return [{k: v for k, v in h.items() if k != "train_s"} for h in hist]
+
+    assert losses(runs["low"][1]) == losses(runs["off"][1])  # the same losses, step by step
+    assert runs["high"][1][-1]["total"] != runs["off"][1][-1]["total"]
+
+
 @pytest.mark.parametrize(
     "bad",
     [
@@ -294,12 +316,14 @@ def test_the_pull_follows_its_schedule(ell, tmp_path):
         {"lambda_points": 1.0, "carve_margin_px": -1.0},
         {"lambda_points": 1.0, "points_fade": -0.1},
         {"lambda_points": 1.0, "points_until": float("nan")},
+        {"lambda_carve": 1.0, "carve_ref_points": -1},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):
     with pytest.raises(
         InputError,
-        match=r"lambda_carve|lambda_points|points_until|points_fade|carve_eta|carve_margin_px",
+        match=r"lambda_carve|lambda_points|points_until|points_fade|carve_ref_points|carve_eta"
+        r"|carve_margin_px",
     ):
         reconstruct(ell[0], tmp_path, tiny(**bad))
 

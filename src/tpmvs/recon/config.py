@@ -86,6 +86,12 @@ class TrainConfig:
     points_fade: float = 0.0
     """The pull's weight falls linearly to 0 over this share of the steps before
     ``points_until`` (0: it stops at once)."""
+    carve_ref_points: int = 0
+    """With fewer fused points than this, ``lambda_carve`` and ``lambda_points`` shrink
+    in proportion (× points / ``carve_ref_points``), so that each point's ray gets no
+    more samples than with this many (the samples are spread over the points). 0: off.
+    On a cold spot the sweep keeps 1684 points against 6015 at 45 °C; at full weight
+    its carve grew surface inside the head (observed Chamfer 1.2–1.6× worse)."""
     carve_points: int = 1024
     """Free-space samples per iteration of the carve term."""
     carve_margin_px: float = 3.0
@@ -282,6 +288,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     lambda_points=0.1,
     points_until=0.6,
     points_fade=0.2,
+    carve_ref_points=6000,  # the warm spot's count, where the weights were chosen
     silhouette_components=True,  # a thin part the field cut from the body stays (suite.md)
     trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
     vis=VisibilityConfig(n_steps=16),

@@ -290,6 +290,7 @@ class FreeSpace:
         ok = self.t1 > t0
         self.o, self.d, self.t0, self.t1 = o[ok], d[ok], t0[ok], self.t1[ok]
         self.seed = int(seed)
+        self.weight = 1.0  # the trainer's factor on both terms' weights (carve_ref_points)
 
     def __len__(self) -> int:
         return int(self.o.shape[0])
@@ -317,6 +318,8 @@ class FreeSpace:
         consistent points between the legs then grow a membrane (observed Chamfer
         1.6× worse); a one-sided pull (only points over 1 px inside) was no better
         there (1.4×) and carved the grooves less (``benchmarks/results/suite.md``).
+        ``fast`` therefore pulls only early (``TrainConfig.points_until``): the surface
+        goes into the grooves, and the TSC term shapes the normals afterwards.
         """
         if self.p.shape[0] == 0:
             return self.p.new_zeros(())

@@ -137,12 +137,12 @@ def training_losses(
         logs["tv"] = float(tv.detach())
     if carve is not None and cfg.lambda_carve > 0:
         fs = carve.loss(field, cfg.carve_points, step)
-        total = total + cfg.lambda_carve * fs
+        total = total + cfg.lambda_carve * carve.weight * fs
         logs["carve"] = float(fs.detach())
     lam_points = points_weight(cfg, progress)
     if carve is not None and lam_points > 0:
         on = carve.surface_loss(field, cfg.carve_points, step)
-        total = total + lam_points * on
+        total = total + lam_points * carve.weight * on
         logs["points"] = float(on.detach())
     logs.update(
         silhouette=float(sil.detach()), eikonal=float(eik.detach()), total=float(total.detach())

@@ -164,7 +164,9 @@ class Run:
         elif cfg.visibility not in ("trace", "depth"):
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
         self.carve, self.carve_report = None, None
-        for name in ("lambda_carve", "lambda_points", "points_until", "points_fade"):
+        for name in (
+            "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points"
+        ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
         carve = cfg.lambda_carve > 0 or cfg.lambda_points > 0
@@ -200,6 +202,10 @@ class Run:
                 cfg.carve_margin_px,
                 cfg.seed,
             )
+            n = int(self.carve_report.get("kept", 0))
+            ref = cfg.carve_ref_points
+            self.carve.weight = min(1.0, n / ref) if ref > 0 else 1.0
+            self.carve_report["weight"] = self.carve.weight
 
     def state(self) -> dict:
         return {
