@@ -284,7 +284,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     # depth from the DoLP empties the rays to the surface: the bottle's neck, grooves (suite.md)
     lambda_carve=200.0,
     carve_margin_px=5.0,
-    # and pulls the surface onto the fused points for the first half: grooves, gaps
+    # and pulls the surface onto the fused points for the first 40-60 % of the steps
     lambda_points=0.1,
     points_until=0.6,
     points_fade=0.2,
