@@ -81,7 +81,10 @@ def test_failing_cell_is_retried_then_recorded(scenes, tmp_path):
 @pytest.mark.slow
 def test_resume_after_ctrl_c_recomputes_no_finished_cell(scenes, tmp_path, capsys):
     out = tmp_path / "out"
-    args = ["batch", str(scenes / "sphere"), str(out), "--seeds", "0,1", *TINY]
+    # 40 steps a cell, not 3: the second cell must outlast the poll below and the
+    # signal's delivery on a loaded box (with 3 it finished first there, rc 0)
+    args = ["batch", str(scenes / "sphere"), str(out), "--seeds", "0,1", *TINY,
+            "--set", "steps_per_epoch=40"]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     driver = subprocess.Popen([sys.executable, "-m", "tpmvs", *args], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
