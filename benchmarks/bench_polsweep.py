@@ -59,6 +59,11 @@ def evaluate(folder: Path, cfg: ps.SweepConfig, phase: str = "pixel") -> dict:
     p = fused["points"].double().numpy() * views.scale + views.offset
     px = pixel_size(views, p)
     sd = trimesh.proximity.signed_distance(gt, p) / px  # positive inside
+    # how much of the GT surface the points reach: GT samples with a point within 2 px
+    from scipy.spatial import cKDTree
+
+    g = trimesh.sample.sample_surface(gt, 20000, seed=0)[0]
+    cover = float(np.mean(cKDTree(p).query(g)[0] < 2 * px))
     swept = sum(len(m["depth"]) for m in maps)
     # the far side: how far behind its own ray's first GT hit a point lies (its free
     # segment would cross the object)
@@ -69,6 +74,7 @@ def evaluate(folder: Path, cfg: ps.SweepConfig, phase: str = "pixel") -> dict:
     first = dist.copy()
     first[ri] = np.linalg.norm(loc - c[ri], axis=1)
     return {
+        "cover2": cover,
         "far3": float(np.mean((dist - first) / px > 3)),
         "points": len(p),
         "kept": len(p) / swept,
@@ -196,6 +202,10 @@ def main() -> None:
         action="store_true",
         help="also view 0's best depths without fusion, AoLP only against AoLP + DoLP",
     )
+    ap.add_argument(
+        "--set", nargs="+", action="extend", default=[], metavar="KEY=VALUE",
+        help="SweepConfig options, e.g. --set occluded_deg=20",
+    )  # fmt: skip
     args = ap.parse_args()
     torch.set_num_threads(1)
     cache = Path(args.cache)
@@ -203,19 +213,25 @@ def main() -> None:
         p.name.split("__")[0] for p in cache.glob(f"*__{args.tag}") if (p / "scene.json").is_file()
     )
     cfg = ps.SweepConfig()
+    for kv in args.set:
+        k, _, v = kv.partition("=")
+        if not hasattr(cfg, k):
+            raise SystemExit(f"--set {kv}: SweepConfig has no option {k!r}")
+        setattr(cfg, k, type(getattr(cfg, k))(v))
     print(
-        "| object | points | kept | median px | p90 px | >3 px inside | >3 px outside "
-        "| far side > 3 px | s (1 thread) |"
+        "| object | points | kept | GT within 2 px | median px | p90 px | >3 px inside "
+        "| >3 px outside | far side > 3 px | s (1 thread) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for name in names:
         r = evaluate(cache / f"{name}__{args.tag}", cfg, args.phase)
         if r["points"] == 0:
-            print(f"| {name} | 0 | 0.00 | — | — | — | — | — | {r['seconds']:.0f} |", flush=True)
+            print(f"| {name} | 0 | 0.00 | 0 | — | — | — | — | — | {r['seconds']:.0f} |", flush=True)
             continue
         print(
-            f"| {name} | {r['points']} | {r['kept']:.2f} | {r['median_px']:.2f} | "
-            f"{r['p90_px']:.2f} | {100 * r['inside3']:.2f} % | {100 * r['outside3']:.2f} % | "
+            f"| {name} | {r['points']} | {r['kept']:.2f} | {r['cover2']:.2f} | "
+            f"{r['median_px']:.2f} | {r['p90_px']:.2f} | {100 * r['inside3']:.2f} % | "
+            f"{100 * r['outside3']:.2f} % | "
             f"{100 * r['far3']:.2f} % | {r['seconds']:.0f} |",
             flush=True,
         )

@@ -29,8 +29,11 @@ ETA, B_OBJ, B_ENV, EPS = 1.5, 70.0, 50.0, 0.9
 AXES = np.array([0.05, 0.035, 0.028])  # ellipsoid semi-axes (m)
 
 
-def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ, axes=AXES):
-    """Ellipsoid at the origin, turntable at 20°, Stokes from the emission model."""
+def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ, axes=AXES, ball=None):
+    """Ellipsoid at the origin, turntable at 20°, Stokes from the emission model.
+
+    ``ball``: ``(centre, radius)`` of a sphere beside it (it hides part of the
+    ellipsoid from some views, as a concavity's wall does)."""
     r = axes.max()
     f = 0.7 * height / 2 / np.tan(np.arcsin(r / 0.4))
     K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
@@ -46,6 +49,16 @@ def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ, axes=AXES):
         t = (-b - np.sqrt(np.clip(disc, 0, None))) / a
         x = o + t[..., None] * d
         n = x / axes**2
+        if ball is not None:
+            c, rb = np.asarray(ball[0], float), float(ball[1])
+            bb = ((o - c) * d).sum(-1)
+            disc2 = bb * bb - ((o - c) ** 2).sum(-1) + rb * rb
+            t2 = -bb - np.sqrt(np.clip(disc2, 0, None))
+            near = (disc2 > 0) & (~hit | (t2 < t))
+            t = np.where(near, t2, t)
+            hit = hit | (disc2 > 0)
+            x = o + t[..., None] * d
+            n = np.where(near[..., None], x - c, n)
         n /= np.linalg.norm(n, axis=-1, keepdims=True)
         phi = np.where(hit, normal_azimuth(n @ cam.R.T), 0.0)
         theta = np.arccos(np.clip(-(n * d).sum(-1), 0, 1))
@@ -367,3 +380,46 @@ def test_the_baselines_run_without_the_carve_term(ell, tmp_path, method):
     rep = json.loads((tmp_path / "config.json").read_text())["carve_report"]
     assert rep["skipped"] is True and method in rep["reason"]
     assert not (tmp_path / "carve_points.ply").exists()
+
+
+def test_view_mean_leaves_out_occluded_neighbours_only():
+    cfg = ps.SweepConfig(cap_deg=30.0)
+    e = torch.tensor([[1.0, 2.0, 30.0, 25.0, 3.0, 4.0], [1.0, 30.0, 30.0, 30.0, 30.0, 2.0]])
+    inside = torch.ones_like(e, dtype=torch.bool)
+    # off: the plain mean of all six
+    assert torch.allclose(ps._view_mean(e, inside, cfg), e.mean(1))
+    cfg.occluded_deg = 20.0
+    # the walls (30°, 25°) are left out; the second depth has two views left: below min_views
+    assert torch.allclose(ps._view_mean(e, inside, cfg), torch.tensor([2.5, 30.0]))
+    # a neighbour that sees no object there is free space: it counts, with cap_deg
+    inside[0, 0] = False
+    assert torch.allclose(ps._view_mean(e, inside, cfg)[0], torch.tensor((30 + 2 + 3 + 4) / 4))
+    cfg.min_views = 2
+    assert torch.allclose(ps._view_mean(e, torch.ones_like(inside), cfg)[1], torch.tensor(1.5))
+
+
+def test_leaving_out_occluded_views_finds_the_surface_behind_a_wall():
+    """A ball beside the ellipsoid hides part of it from some neighbours (the wall of a
+    concavity). With every neighbour in the mean, the hidden part keeps few points; left
+    out, more of it is found, and the points still lie on the two surfaces."""
+    ball = (np.array([0.06, 0.03, 0.0]), 0.012)
+    scene, _, _ = ellipsoid_scene(ball=ball)
+    mod = scene.thermal
+    views = ViewSet.from_modality(mod, "cpu", torch.float32)
+    zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
+    cand = ps.normal_candidates(views, torch.as_tensor(mod.aolp), zen)
+    px = 0.4 / float(views.K[0, 0, 0])
+    found, worst = [], []
+    for occluded in (0.0, 20.0):
+        cfg = ps.SweepConfig(eta=ETA, occluded_deg=occluded)
+        fused = ps.fuse(views, ps.depth_maps(views, cand, cfg), cfg)
+        x = fused["points"].double().numpy() * views.scale + views.offset
+        q = np.linalg.norm(x / AXES, axis=1)
+        d_ell = np.abs(q - 1) / (np.linalg.norm(x / AXES**2, axis=1) / q)
+        d_ball = np.abs(np.linalg.norm(x - ball[0], axis=1) - ball[1])
+        worst.append(np.percentile(np.minimum(d_ell, d_ball), 95) / px)
+        # the ellipsoid near the ball: the part some views lose behind it
+        near = np.linalg.norm(x - ball[0], axis=1) < ball[1] + 0.02
+        found.append(int(np.sum((d_ell < px) & near)))
+    assert found[1] > 1.3 * found[0], found  # 112 -> 179 points when written
+    assert max(worst) < 1.0, worst  # px, 95th percentile: 0.62 and 0.66

@@ -98,6 +98,10 @@ class TrainConfig:
     """The free segment ends this many pixels (at the point's depth) before the point."""
     carve_eta: float = 1.5
     """Refractive index for the carve term's DoLP → zenith inversion."""
+    carve_occluded_deg: float = 0.0
+    """The sweep leaves out of a depth's cost the neighbour views that disagree by this
+    many degrees or more (a wall in front of the point), if 3 remain
+    (``SweepConfig.occluded_deg``). 0: every neighbour counts."""
     lambda_tv: float = 0.0
     """Weight of the field's ``tv_loss()`` smoothness prior (grid fields only; 0: off)."""
     eikonal_points: int | None = None

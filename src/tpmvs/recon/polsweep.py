@@ -119,6 +119,15 @@ class SweepConfig:
     """Fine depths around the best coarse one."""
     cap_deg: float = 30.0
     """A neighbour view costs at most this (it may see another surface)."""
+    occluded_deg: float = 0.0
+    """Neighbours that cost this or more are taken to see a wall in front of the point and
+    are left out of its mean, if ``min_views`` remain (else the depth costs ``cap_deg``).
+    A neighbour that sees no object there still counts (with ``cap_deg``): that depth is
+    free space. 0: every neighbour counts. Inside a concavity some neighbours always see
+    a wall; with all of them in the mean, one such view (``cap_deg`` / 6 = 5°) pushes the
+    true depth over ``max_cost_deg``, and the gaps between finned's fins kept no point."""
+    min_views: int = 3
+    """With ``occluded_deg``: neighbours that must remain in a depth's mean."""
     max_cost_deg: float = 5.0
     """A depth whose mean cost is above this is dropped (8° kept 3× the points that lie
     over 3 px inside the object, on grooved)."""
@@ -157,8 +166,23 @@ def depth_maps(
     return out
 
 
-def _costs(views, maps, ids, o, d, ts, nref, cap):
-    """``(B, S)`` mean capped angle between the reference normals and the views ``ids``."""
+def _view_mean(e: torch.Tensor, inside: torch.Tensor, cfg: SweepConfig) -> torch.Tensor:
+    """``(M,)`` a depth's cost from its ``(M, K)`` capped angles to ``K`` neighbours
+    (``inside``: the neighbour sees the object there; if not, the angle is ``cap_deg``):
+    their mean, without the occluded ones when ``cfg.occluded_deg`` > 0."""
+    cap = cfg.cap_deg
+    e = torch.where(inside, e, torch.full_like(e, cap))
+    if not cfg.occluded_deg > 0:
+        return e.mean(1)
+    kept = (e < cfg.occluded_deg) | ~inside  # off the silhouette: a wrong depth, not a wall
+    n = kept.sum(1)
+    m = (e * kept).sum(1) / n.clamp_min(1)
+    return torch.where(n >= cfg.min_views, m, torch.full_like(m, cap))
+
+
+def _costs(views, maps, ids, o, d, ts, nref, cfg):
+    """``(B, S)`` capped angle between the reference normals and the views ``ids``,
+    averaged over the views (:func:`_view_mean`)."""
     B, S = ts.shape
     x = (o[:, None] + ts[..., None] * d[:, None]).reshape(-1, 3)
     xc = torch.einsum("kij,mj->mki", views.R[ids], x) + views.t[ids][None]
@@ -174,8 +198,7 @@ def _costs(views, maps, ids, o, d, ts, nref, cap):
     for k in (0, 3):
         r = nref[:, k : k + 3].repeat_interleave(S, 0)[:, None]
         cos = torch.maximum((n1 * r).sum(-1), (n2 * r).sum(-1)).clamp(-1, 1)
-        e = torch.rad2deg(torch.arccos(cos)).clamp(max=cap)
-        e = torch.where(inside, e, torch.full_like(e, cap)).mean(1)
+        e = _view_mean(torch.rad2deg(torch.arccos(cos)).clamp(max=cfg.cap_deg), inside, cfg)
         best = e if best is None else torch.minimum(best, e)
     return best.reshape(B, S)
 
@@ -204,12 +227,12 @@ def _sweep(views, maps, ref, ids, uv, nref, cfg):
     t0, t1, _, _ = sphere_chord(o, d)
     lin = torch.linspace(0, 1, cfg.samples, dtype=o.dtype, device=o.device)
     ts = t0[:, None] + (t1 - t0)[:, None] * lin[None]
-    cost = _costs(views, maps, ids, o, d, ts, nref, cfg.cap_deg)
+    cost = _costs(views, maps, ids, o, d, ts, nref, cfg)
     i = _first_basin(cost, cfg.slack_deg)
     step = (t1 - t0) / max(cfg.samples - 1, 1)
     fine = torch.linspace(-1, 1, cfg.refine, dtype=o.dtype, device=o.device)
     ts2 = ts.gather(1, i[:, None]) + step[:, None] * fine[None]
-    cost2 = _costs(views, maps, ids, o, d, ts2, nref, cfg.cap_deg)
+    cost2 = _costs(views, maps, ids, o, d, ts2, nref, cfg)
     j = cost2.argmin(1)
     return ts2.gather(1, j[:, None])[:, 0], cost2.gather(1, j[:, None])[:, 0]
 

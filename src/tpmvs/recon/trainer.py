@@ -165,7 +165,8 @@ class Run:
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
         self.carve, self.carve_report = None, None
         for name in (
-            "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points"
+            "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points",
+            "carve_occluded_deg",
         ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
@@ -198,7 +199,7 @@ class Run:
                 self.modality,
                 self.views,
                 aolp,
-                polsweep.SweepConfig(eta=cfg.carve_eta),
+                polsweep.SweepConfig(eta=cfg.carve_eta, occluded_deg=cfg.carve_occluded_deg),
                 cfg.carve_margin_px,
                 cfg.seed,
             )
