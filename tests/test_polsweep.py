@@ -246,6 +246,29 @@ def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
         assert sign * float(field.r.grad) > 0  # descending moves r back to 0.5
 
 
+def test_the_pull_has_a_dead_zone_in_pixels(ell):
+    scene, _, _ = ell
+    views = ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
+    o = views.centers[[0, 3]]
+    d = torch.nn.functional.normalize(-o, dim=1)
+    b = (o * d).sum(1)
+    t = -b - torch.sqrt(b * b - ((o * o).sum(1) - 0.25))
+    fs = ps.FreeSpace(views, {"points": o + t[:, None] * d, "view": torch.tensor([0, 3])}, 2.0)
+    px = fs.px  # one pixel at each point's depth (normalised units)
+    for off_px, dz in ((0.8, 1.0), (2.5, 1.0), (-3.0, 1.5), (2.5, 0.0)):
+        field = _Sphere(0.5 + off_px * float(px.mean()))  # the surface off_px from the points
+        got = float(fs.surface_loss(field, 512, 0, deadzone_px=dz).detach())
+        # closed form: the Huber (delta 1 px) of the distance beyond the dead zone
+        r = (-off_px * float(px.mean()) / px).abs() - dz
+        r = torch.clamp(r, min=0)
+        want = torch.where(r < 1, 0.5 * r**2, r - 0.5)
+        # both points are drawn about equally often: the mean over them, within sampling
+        assert got == pytest.approx(float(want.mean()), rel=0.15, abs=1e-12), (off_px, dz)
+    # inside the dead zone: no pull at all
+    inside = fs.surface_loss(_Sphere(0.5 + 0.8 * float(px.mean())), 64, 0, deadzone_px=1.0)
+    assert float(inside.detach()) == 0.0
+
+
 def test_a_point_behind_a_confirmed_surface_is_dropped(ell):
     scene, _, _ = ell
     views = ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
@@ -330,14 +353,11 @@ def test_few_points_shrink_the_carve_weights(ell, tmp_path):
         {"lambda_points": 1.0, "points_fade": -0.1},
         {"lambda_points": 1.0, "points_until": float("nan")},
         {"lambda_carve": 1.0, "carve_ref_points": -1},
+        {"lambda_carve": 1.0, "carve_occluded_deg": -5.0},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):
-    with pytest.raises(
-        InputError,
-        match=r"lambda_carve|lambda_points|points_until|points_fade|carve_ref_points|carve_eta"
-        r"|carve_margin_px",
-    ):
+    with pytest.raises(InputError, match=list(bad)[-1]):  # the bad option, by name
         reconstruct(ell[0], tmp_path, tiny(**bad))
 
 

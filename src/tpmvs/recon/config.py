@@ -86,6 +86,12 @@ class TrainConfig:
     points_fade: float = 0.0
     """The pull's weight falls linearly to 0 over this share of the steps before
     ``points_until`` (0: it stops at once)."""
+    points_deadzone_px: float = 0.0
+    """Fused points within this many pixels of the surface do not pull it (the pull is
+    on the distance beyond). 0: every point pulls. Kept to the end of training
+    (``points_until=1``) with 1.5 px, it spared the smooth objects' normals (sphere
+    0.80×, spot 0.99×) but lost grooved's shallow grooves (observed Chamfer 1.86×),
+    so ``fast`` does not use it (``benchmarks/results/suite.md``)."""
     carve_ref_points: int = 0
     """With fewer fused points than this, ``lambda_carve`` and ``lambda_points`` shrink
     in proportion (× points / ``carve_ref_points``), so that each point's ray gets no
@@ -288,6 +294,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     # depth from the DoLP empties the rays to the surface: the bottle's neck, grooves (suite.md)
     lambda_carve=200.0,
     carve_margin_px=5.0,
+    carve_occluded_deg=20.0,  # a wall in front of a point in some views: finned 0.33x (suite.md)
     # and pulls the surface onto the fused points for the first 40-60 % of the steps
     lambda_points=0.1,
     points_until=0.6,

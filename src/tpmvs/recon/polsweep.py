@@ -333,7 +333,9 @@ class FreeSpace:
             return self.o.new_zeros(())
         return torch.relu(-field.sdf(self.sample(n, step))).mean()
 
-    def surface_loss(self, field, n: int, step: int, delta_px: float = 1.0) -> torch.Tensor:
+    def surface_loss(
+        self, field, n: int, step: int, delta_px: float = 1.0, deadzone_px: float = 0.0
+    ) -> torch.Tensor:
         """Huber of ``f`` at ``n`` fused points, in units of one pixel at their depth,
         quadratic within ``delta_px``: the surface should pass through the points.
 
@@ -343,12 +345,18 @@ class FreeSpace:
         there (1.4×) and carved the grooves less (``benchmarks/results/suite.md``).
         ``fast`` therefore pulls only early (``TrainConfig.points_until``): the surface
         goes into the grooves, and the TSC term shapes the normals afterwards.
+
+        ``deadzone_px``: a point within this many pixels of the surface costs nothing
+        (the Huber is of the distance beyond it), so only a surface far from its points
+        is pulled.
         """
         if self.p.shape[0] == 0:
             return self.p.new_zeros(())
         gen = torch.Generator(device="cpu").manual_seed(self.seed * 1_000_003 + int(step) + 1)
         i = torch.randint(self.p.shape[0], (n,), generator=gen).to(self.p.device)
         r = field.sdf(self.p[i]) / self.px[i]
+        if deadzone_px > 0:
+            r = torch.sign(r) * torch.relu(r.abs() - deadzone_px)
         return torch.nn.functional.huber_loss(r, torch.zeros_like(r), delta=delta_px)
 
 

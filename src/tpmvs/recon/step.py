@@ -141,7 +141,7 @@ def training_losses(
         logs["carve"] = float(fs.detach())
     lam_points = points_weight(cfg, progress)
     if carve is not None and lam_points > 0:
-        on = carve.surface_loss(field, cfg.carve_points, step)
+        on = carve.surface_loss(field, cfg.carve_points, step, deadzone_px=cfg.points_deadzone_px)
         total = total + lam_points * carve.weight * on
         logs["points"] = float(on.detach())
     logs.update(

@@ -166,7 +166,7 @@ class Run:
         self.carve, self.carve_report = None, None
         for name in (
             "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points",
-            "carve_occluded_deg",
+            "carve_occluded_deg", "points_deadzone_px",
         ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
