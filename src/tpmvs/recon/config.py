@@ -293,7 +293,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     phase="pixel",  # cold objects, temperature gradients; warm ones unchanged (phase.md)
     # depth from the DoLP empties the rays to the surface: the bottle's neck, grooves (suite.md)
     lambda_carve=200.0,
-    carve_margin_px=5.0,
+    carve_margin_px=2.0,  # 5 px left finned's gaps half filled (0.62x with 2, suite.md)
     carve_occluded_deg=20.0,  # a wall in front of a point in some views: finned 0.33x (suite.md)
     # and pulls the surface onto the fused points for the first 40-60 % of the steps
     lambda_points=0.1,
