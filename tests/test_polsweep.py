@@ -216,17 +216,20 @@ class _Sphere:
         return x.norm(dim=1) - self.r
 
 
-def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
-    scene, _, _ = ell
+def _sphere_free_space(scene) -> ps.FreeSpace:
+    """The carve term of two points on the near side of a sphere of radius 0.5
+    (normalised units), seen from view 0 and view 3, margin 2 px."""
     views = ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
-    # points on the near side of a sphere of radius 0.5, seen from view 0 and view 3
     o = views.centers[[0, 3]]
     d = torch.nn.functional.normalize(-o, dim=1)
     b = (o * d).sum(1)
     t = -b - torch.sqrt(b * b - ((o * o).sum(1) - 0.25))
-    pts = o + t[:, None] * d
-    fused = {"points": pts, "view": torch.tensor([0, 3])}
-    fs = ps.FreeSpace(views, fused, margin_px=2.0)
+    fused = {"points": o + t[:, None] * d, "view": torch.tensor([0, 3])}
+    return ps.FreeSpace(views, fused, margin_px=2.0)
+
+
+def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
+    fs = _sphere_free_space(ell[0])
     assert len(fs) == 2
     assert float(fs.loss(_Sphere(0.5), 256, 0).detach()) == 0.0  # the rays end before the surface
     big = _Sphere(0.6)  # a filled field: the last part of each segment is inside it
@@ -247,13 +250,7 @@ def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
 
 
 def test_the_pull_has_a_dead_zone_in_pixels(ell):
-    scene, _, _ = ell
-    views = ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
-    o = views.centers[[0, 3]]
-    d = torch.nn.functional.normalize(-o, dim=1)
-    b = (o * d).sum(1)
-    t = -b - torch.sqrt(b * b - ((o * o).sum(1) - 0.25))
-    fs = ps.FreeSpace(views, {"points": o + t[:, None] * d, "view": torch.tensor([0, 3])}, 2.0)
+    fs = _sphere_free_space(ell[0])
     px = fs.px  # one pixel at each point's depth (normalised units)
     for off_px, dz in ((0.8, 1.0), (2.5, 1.0), (-3.0, 1.5), (2.5, 0.0)):
         field = _Sphere(0.5 + off_px * float(px.mean()))  # the surface off_px from the points
