@@ -81,10 +81,11 @@ def test_failing_cell_is_retried_then_recorded(scenes, tmp_path):
 @pytest.mark.slow
 def test_resume_after_ctrl_c_recomputes_no_finished_cell(scenes, tmp_path, capsys):
     out = tmp_path / "out"
-    # 40 steps a cell, not 3: the second cell must outlast the poll below and the
-    # signal's delivery on a loaded box (with 3 it finished first there, rc 0)
+    # 160 steps a cell, not 3: the second cell must outlast the poll below and the
+    # signal's delivery on a loaded box (with 3, and with 40 beside CI, a demo and a
+    # test run on 2 cores, it finished first: rc 0)
     args = ["batch", str(scenes / "sphere"), str(out), "--seeds", "0,1", *TINY,
-            "--set", "steps_per_epoch=40"]  # fmt: skip
+            "--set", "steps_per_epoch=160"]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     driver = subprocess.Popen([sys.executable, "-m", "tpmvs", *args], env=env,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
@@ -94,7 +95,8 @@ def test_resume_after_ctrl_c_recomputes_no_finished_cell(scenes, tmp_path, capsy
         time.sleep(0.05)
     driver.send_signal(signal.SIGINT)
     _, err = driver.communicate(timeout=60)
-    assert driver.returncode == 130, err.decode()[-2000:]
+    walls = [json.loads(p.read_text()).get("wall_s") for p in runs.glob("*/cell.json")]
+    assert driver.returncode == 130, (f"cells' wall s {walls}", err.decode()[-2000:])
     finished = {p.parent.name: (p.stat().st_mtime_ns, p.read_bytes())
                 for p in runs.glob("*/cell.json")}  # fmt: skip
     assert len(finished) == 1, "the driver was interrupted too late to test anything"
