@@ -81,14 +81,21 @@ def test_failing_cell_is_retried_then_recorded(scenes, tmp_path):
 @pytest.mark.slow
 def test_resume_after_ctrl_c_recomputes_no_finished_cell(scenes, tmp_path, capsys):
     out = tmp_path / "out"
-    # 160 steps a cell, not 3: the second cell must outlast the poll below and the
-    # signal's delivery on a loaded box (with 3, and with 40 beside CI, a demo and a
-    # test run on 2 cores, it finished first: rc 0)
+    # 40 steps a cell, not 3: the second cell must outlast the poll below
     args = ["batch", str(scenes / "sphere"), str(out), "--seeds", "0,1", *TINY,
-            "--set", "steps_per_epoch=160"]  # fmt: skip
+            "--set", "steps_per_epoch=40"]  # fmt: skip
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
+
+    def ctrl_c_as_in_a_terminal():
+        # a shell without job control starts `cmd &` with SIGINT ignored, and Python
+        # then installs no KeyboardInterrupt handler: the driver ran both cells and
+        # returned 0 (both cells' wall times in the record). Ctrl-C in a terminal is
+        # the default disposition.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     driver = subprocess.Popen([sys.executable, "-m", "tpmvs", *args], env=env,
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE)  # fmt: skip
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              preexec_fn=ctrl_c_as_in_a_terminal)  # fmt: skip
     runs = out / "runs" / "sphere"
     deadline = time.monotonic() + 120
     while not list(runs.glob("*/cell.json")) and time.monotonic() < deadline:
