@@ -217,7 +217,10 @@ def main() -> None:
         k, _, v = kv.partition("=")
         if not hasattr(cfg, k):
             raise SystemExit(f"--set {kv}: SweepConfig has no option {k!r}")
-        setattr(cfg, k, type(getattr(cfg, k))(v))
+        try:
+            setattr(cfg, k, type(getattr(cfg, k))(v))
+        except ValueError:
+            raise SystemExit(f"--set {kv}: {k} needs a {type(getattr(cfg, k)).__name__}") from None
     print(
         "| object | points | kept | GT within 2 px | median px | p90 px | >3 px inside "
         "| >3 px outside | far side > 3 px | s (1 thread) |"

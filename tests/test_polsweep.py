@@ -252,6 +252,7 @@ def test_free_space_is_free_on_the_true_surface_and_carves_a_filled_one(ell):
 def test_the_pull_has_a_dead_zone_in_pixels(ell):
     fs = _sphere_free_space(ell[0])
     px = fs.px  # one pixel at each point's depth (normalised units)
+    torch.testing.assert_close(px[0], px[1])  # both cameras at the same distance
     for off_px, dz in ((0.8, 1.0), (2.5, 1.0), (-3.0, 1.5), (2.5, 0.0)):
         field = _Sphere(0.5 + off_px * float(px.mean()))  # the surface off_px from the points
         got = float(fs.surface_loss(field, 512, 0, deadzone_px=dz).detach())
@@ -259,8 +260,8 @@ def test_the_pull_has_a_dead_zone_in_pixels(ell):
         r = (-off_px * float(px.mean()) / px).abs() - dz
         r = torch.clamp(r, min=0)
         want = torch.where(r < 1, 0.5 * r**2, r - 0.5)
-        # both points are drawn about equally often: the mean over them, within sampling
-        assert got == pytest.approx(float(want.mean()), rel=0.15, abs=1e-12), (off_px, dz)
+        # both points are at the same distance in pixels: which ones are drawn does not matter
+        assert got == pytest.approx(float(want.mean()), rel=1e-6, abs=1e-12), (off_px, dz)
     # inside the dead zone: no pull at all
     inside = fs.surface_loss(_Sphere(0.5 + 0.8 * float(px.mean())), 64, 0, deadzone_px=1.0)
     assert float(inside.detach()) == 0.0
