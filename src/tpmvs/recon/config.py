@@ -108,6 +108,20 @@ class TrainConfig:
     """The sweep leaves out of a depth's cost the neighbour views that disagree by this
     many degrees or more (a wall in front of the point), if 3 remain
     (``SweepConfig.occluded_deg``). 0: every neighbour counts."""
+    lambda_dolp: float = 0.0
+    """Weight of the zenith term: in every view that sees a surface point, the DoLP of
+    the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,
+    :func:`tpmvs.recon.polsweep.emission_dolp`) against the paper's DoLP–zenith relation
+    (Eq. 17, ``dolp_eta``) at the current normal's zenith. The AoLP says nothing about
+    how far a normal leans towards or away from a camera it faces; the DoLP does, so
+    this holds the tilt of walls that all views see from one elevation. Thermal Stokes
+    images only (skipped with a warning otherwise). 0: off."""
+    dolp_eta: float = 1.5
+    """Refractive index of the zenith term's DoLP model (``lambda_dolp``)."""
+    dolp_gain: str = "fit"
+    """``fit``: the model DoLP is scaled by the least-squares gain of each batch, so only
+    how the DoLP changes with the zenith counts, not its level (a wrong ``dolp_eta``, a
+    rough surface's lost polarization); ``fixed``: gain 1 (η known)."""
     lambda_tv: float = 0.0
     """Weight of the field's ``tv_loss()`` smoothness prior (grid fields only; 0: off)."""
     eikonal_points: int | None = None

@@ -42,6 +42,56 @@ def tsc_loss(
     return weighted_view_mean(e, vis, weights)
 
 
+def emission_dolp_cos(cos_theta: torch.Tensor, eta: float) -> torch.Tensor:
+    """The paper's Eq. 17 (:func:`tpmvs.physics.emission.emission_dolp`) written in
+    ``cos θ``, so that its gradient stays finite at normal view (θ = 0)."""
+    c = cos_theta.clamp(0.0, 1.0)
+    s2 = 1 - c * c
+    num = (eta - 1 / eta) ** 2 * s2
+    den = 2 + 2 * eta**2 - (eta + 1 / eta) ** 2 * s2 + 4 * c * torch.sqrt(eta**2 - s2)
+    return num / den
+
+
+def dolp_loss(
+    normals: torch.Tensor,
+    to_camera: torch.Tensor,
+    observed: torch.Tensor,
+    vis: torch.Tensor,
+    eta: float,
+    weights: torch.Tensor | None = None,
+    fit_gain: bool = True,
+) -> tuple[torch.Tensor, float]:
+    """Zenith term: mean over points of ``Σᵢ Φᵢwᵢ(g·D(θᵢ) − Dᵢ)² / Σᵢ Φᵢwᵢ``.
+
+    ``θᵢ`` is the angle between the normal and the direction to camera ``i``, ``D`` the
+    emission DoLP of index ``eta`` (Eq. 17) and ``Dᵢ`` the observed DoLP of the emission.
+
+    Args:
+        normals: ``(P, 3)`` unit normals.
+        to_camera: ``(P, V, 3)`` unit directions from each point to each camera.
+        observed: ``(P, V)`` DoLP of the emission at the point's projection.
+        vis: ``(P, V)`` bool visibility ``Φ``.
+        eta: refractive index of the model.
+        weights: ``(P, V)`` non-negative weights (default 1).
+        fit_gain: scale the model by the least-squares gain ``g`` of the batch (held
+            fixed in the gradient, clipped to [¼, 4]); else ``g = 1``.
+
+    Returns:
+        The scalar loss (0, still attached, when no point is seen) and ``g``.
+    """
+    cos = torch.einsum("pc,pvc->pv", normals, to_camera.to(normals.dtype))
+    model = emission_dolp_cos(cos, eta)
+    obs = observed.to(model.dtype)
+    gain = 1.0
+    if fit_gain:
+        w = vis.to(model.dtype) * (1 if weights is None else weights.to(model.dtype))
+        m = model.detach()
+        den = float((w * m * m).sum())
+        if den > 0:  # a gain outside [¼, 4] says the model is wrong, not the level
+            gain = min(4.0, max(0.25, float((w * m * obs).sum()) / den))
+    return weighted_view_mean((gain * model - obs) ** 2, vis, weights), gain
+
+
 def weighted_view_mean(
     e: torch.Tensor, vis: torch.Tensor, weights: torch.Tensor | None = None
 ) -> torch.Tensor:

@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from tpmvs.errors import InputError
-from tpmvs.recon.losses import projected_tangents, tsc_loss
+from tpmvs.recon.losses import dolp_loss, projected_tangents, tsc_loss
 from tpmvs.render.views import ViewSet
 
 
@@ -145,6 +145,43 @@ class TSCMethod(Method):
                 "tsc_weighting", f"use 'none' or 'reliability', got {config.tsc_weighting!r}"
             )
         self.report = self._phase_report(modality, views, config)
+        self._prepare_dolp(modality, views, config)
+
+    def _prepare_dolp(self, modality, views: ViewSet, config) -> None:
+        """Maps of the zenith term (``config.lambda_dolp``): the emitted DoLP and its
+        weights, or None with the reason in ``report["dolp_warning"]``."""
+        self.lambda_dolp = float(getattr(config, "lambda_dolp", 0.0))
+        self.dolp, self.dolp_gain = None, None
+        if not self.lambda_dolp >= 0:
+            raise InputError("lambda_dolp", f"must be >= 0, got {config.lambda_dolp!r}")
+        if self.lambda_dolp == 0:
+            return
+        self.dolp_eta = float(config.dolp_eta)
+        if not self.dolp_eta > 1:
+            raise InputError("dolp_eta", f"must be > 1, got {config.dolp_eta!r}")
+        if config.dolp_gain not in ("fit", "fixed"):
+            raise InputError("dolp_gain", f"use 'fit' or 'fixed', got {config.dolp_gain!r}")
+        self.fit_gain = config.dolp_gain == "fit"
+        if modality.name != "thermal" or modality.stokes is None:
+            why = "Stokes images" if modality.stokes is None else "thermal images"
+            msg = f"lambda_dolp skipped: the zenith term needs {why} (the emitted DoLP)"
+            self.report = {**(self.report or {}), "dolp_warning": msg}
+            return
+        from tpmvs.recon.polsweep import emission_dolp
+
+        dolp, b_env = emission_dolp(modality.stokes, modality.masks)
+        top = (self.dolp_eta**2 - 1) / (self.dolp_eta**2 + 1)  # the DoLP at grazing view
+        dolp = np.clip(dolp, 0.0, top)
+        # the emitted DoLP's noise grows as 1 / contrast: pixels with less contrast
+        # than the object's median count as its square
+        contrast = np.abs(np.asarray(modality.stokes[..., 0], dtype=np.float64) - b_env)
+        masks = np.asarray(modality.masks, dtype=bool)
+        ref = float(np.median(contrast[masks])) if masks.any() else 0.0
+        w = np.clip(contrast / ref, 0.0, 1.0) ** 2 if ref > 0 else np.zeros_like(contrast)
+        t = lambda a: torch.as_tensor(a, device=views.K.device, dtype=views.K.dtype)  # noqa: E731
+        m = views.masks.to(views.K.dtype)
+        self.dolp = torch.stack([m * t(dolp), m], -1)  # bilinear over in-mask pixels
+        self.dolp_weights = t(w) * m
 
     def _phase_report(self, modality, views: ViewSet, config) -> dict | None:
         """:func:`tpmvs.recon.phase.phase_report` of a thermal modality with Stokes images,
@@ -203,7 +240,27 @@ class TSCMethod(Method):
             self.flip_share = float(share)
             return {"tsc": tsc}
         tangents = projected_tangents(phi, self.views.R)
-        return {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
+        out = {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
+        if self.dolp is not None:
+            out["dolp"] = self.lambda_dolp * self._dolp_term(surface)
+        return out
+
+    def _dolp_term(self, surface: Surface) -> torch.Tensor:
+        """The zenith term (unweighted) at the batch's surface points."""
+        proj = surface.projection
+        if proj.uv is None:  # nearest pixel
+            c = self.views.lookup(self.dolp, proj.flat)
+        else:
+            c = self.views.bilinear(self.dolp, proj.uv.to(self.dolp.dtype))
+        observed = c[..., 0] / c[..., 1].clamp_min(1e-12)
+        w = self.views.lookup(self.dolp_weights, proj.flat)
+        to_cam = torch.nn.functional.normalize(
+            self.views.centers[None] - surface.points.detach()[:, None], dim=-1
+        )
+        loss, self.dolp_gain = dolp_loss(
+            surface.normals, to_cam, observed, surface.vis, self.dolp_eta, w, self.fit_gain
+        )
+        return loss
 
 
 MOSAIC_BACKGROUND_GAP_PX = 4

@@ -318,7 +318,7 @@ def reconstruct(
     report = getattr(run.method, "report", None)
     if report is not None:  # tpmvs.recon.phase: contrast with the room, phase
         resolved["phase_report"] = report
-        for key in ("warning", "cold_warning"):
+        for key in ("warning", "cold_warning", "dolp_warning"):
             if report.get(key):
                 print(report[key], file=sys.stderr)
     if run.carve_report is not None:  # tpmvs.recon.polsweep: points swept and kept
