@@ -72,6 +72,13 @@ def test_dolp_loss_is_its_definition_and_the_gain_is_least_squares():
     assert g == pytest.approx(0.6, abs=0.02)
     assert float(fit) == pytest.approx(_naive(n, to_cam, obs, vis, w, 1.5, g), rel=1e-10)
     assert float(fit) < 0.05 * float(fixed)  # the level is taken out, the noise stays
+    # views past max_zenith are left out: the naive loop over the views within it
+    cos = np.einsum("pc,pvc->pv", n, to_cam)
+    lim = np.radians(50.0)
+    cut, _ = dolp_loss(T(n), T(to_cam), T(obs), T(vis), 1.5, T(w), False, max_zenith=lim)
+    near = vis & (cos > np.cos(lim))
+    assert 0 < near.sum() < vis.sum()
+    assert float(cut) == pytest.approx(_naive(n, to_cam, obs, near, w, 1.5, 1.0), rel=1e-10)
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +139,8 @@ def test_without_stokes_the_term_is_skipped_and_says_so(sphere):
 
 
 @pytest.mark.parametrize(
-    ("key", "value"), [("lambda_dolp", -1.0), ("dolp_eta", 1.0), ("dolp_gain", "auto")]
+    ("key", "value"),
+    [("lambda_dolp", -1.0), ("dolp_eta", 1.0), ("dolp_gain", "auto"), ("dolp_max_zenith_deg", 0)],
 )
 def test_bad_zenith_options_are_refused_by_name(key, value, sphere):
     views = ViewSet.from_modality(sphere.thermal, torch.device("cpu"))

@@ -118,6 +118,11 @@ class TrainConfig:
     images only (skipped with a warning otherwise). 0: off."""
     dolp_eta: float = 1.5
     """Refractive index of the zenith term's DoLP model (``lambda_dolp``)."""
+    dolp_max_zenith_deg: float = 60.0
+    """The zenith term leaves out the views that see a point at more than this zenith
+    (at the current normal). Towards grazing view the DoLP climbs steeply across a
+    pixel, and the lookups between pixel centres miss the model by 0.04–0.1 (at
+    65–90°, on grooved's true surface) against 0.003–0.004 below 50°."""
     dolp_gain: str = "fit"
     """``fit``: the model DoLP is scaled by the least-squares gain of each batch, so only
     how the DoLP changes with the zenith counts, not its level (a wrong ``dolp_eta``, a

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 import torch.nn.functional as F
 
@@ -60,6 +62,7 @@ def dolp_loss(
     eta: float,
     weights: torch.Tensor | None = None,
     fit_gain: bool = True,
+    max_zenith: float | None = None,
 ) -> tuple[torch.Tensor, float]:
     """Zenith term: mean over points of ``Σᵢ Φᵢwᵢ(g·D(θᵢ) − Dᵢ)² / Σᵢ Φᵢwᵢ``.
 
@@ -75,11 +78,15 @@ def dolp_loss(
         weights: ``(P, V)`` non-negative weights (default 1).
         fit_gain: scale the model by the least-squares gain ``g`` of the batch (held
             fixed in the gradient, clipped to [¼, 4]); else ``g = 1``.
+        max_zenith: observations whose zenith (at the current normal) exceeds this,
+            radians, are left out; None: all count.
 
     Returns:
         The scalar loss (0, still attached, when no point is seen) and ``g``.
     """
     cos = torch.einsum("pc,pvc->pv", normals, to_camera.to(normals.dtype))
+    if max_zenith is not None:
+        vis = vis & (cos.detach() > math.cos(max_zenith))
     model = emission_dolp_cos(cos, eta)
     obs = observed.to(model.dtype)
     gain = 1.0

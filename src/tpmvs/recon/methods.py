@@ -26,6 +26,7 @@ What a method receives each iteration:
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -162,6 +163,12 @@ class TSCMethod(Method):
         if config.dolp_gain not in ("fit", "fixed"):
             raise InputError("dolp_gain", f"use 'fit' or 'fixed', got {config.dolp_gain!r}")
         self.fit_gain = config.dolp_gain == "fit"
+        self.dolp_max_zenith = math.radians(float(config.dolp_max_zenith_deg))
+        if not 0 < self.dolp_max_zenith <= math.pi / 2:
+            raise InputError(
+                "dolp_max_zenith_deg",
+                f"must be in (0, 90], got {config.dolp_max_zenith_deg!r}",
+            )
         if modality.name != "thermal" or modality.stokes is None:
             why = "Stokes images" if modality.stokes is None else "thermal images"
             msg = f"lambda_dolp skipped: the zenith term needs {why} (the emitted DoLP)"
@@ -258,8 +265,9 @@ class TSCMethod(Method):
             self.views.centers[None] - surface.points.detach()[:, None], dim=-1
         )
         loss, self.dolp_gain = dolp_loss(
-            surface.normals, to_cam, observed, surface.vis, self.dolp_eta, w, self.fit_gain
-        )
+            surface.normals, to_cam, observed, surface.vis, self.dolp_eta, w, self.fit_gain,
+            self.dolp_max_zenith,
+        )  # fmt: skip
         return loss
 
 
