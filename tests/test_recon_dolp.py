@@ -18,7 +18,7 @@ from tpmvs.errors import InputError
 from tpmvs.physics.emission import emission_dolp
 from tpmvs.recon.config import preset
 from tpmvs.recon.losses import dolp_loss, emission_dolp_cos
-from tpmvs.recon.methods import Surface, TSCMethod
+from tpmvs.recon.methods import PixelBatch, Surface, TSCMethod
 from tpmvs.render.views import ViewSet
 from tpmvs.render.visibility import project_to_views
 from tpmvs.simulate import Sensor, SimConfig, load_object, simulate_scene
@@ -140,10 +140,53 @@ def test_without_stokes_the_term_is_skipped_and_says_so(sphere):
 
 @pytest.mark.parametrize(
     ("key", "value"),
-    [("lambda_dolp", -1.0), ("dolp_eta", 1.0), ("dolp_gain", "auto"), ("dolp_max_zenith_deg", 0)],
+    [
+        ("lambda_dolp", -1.0),
+        ("dolp_eta", 1.0),
+        ("dolp_gain", "auto"),
+        ("dolp_max_zenith_deg", 0),
+        ("dolp_views", "near"),
+    ],
 )
 def test_bad_zenith_options_are_refused_by_name(key, value, sphere):
     views = ViewSet.from_modality(sphere.thermal, torch.device("cpu"))
     cfg = preset("fast").replace(lambda_dolp=1.0).replace(**{key: value})
     with pytest.raises(InputError, match=key):
         TSCMethod().prepare(sphere.thermal, views, cfg)
+
+
+def test_the_source_view_reads_the_pixel_the_point_came_from(sphere):
+    """``dolp_views="source"`` is the ``all`` term with each point seen by its own view
+    only: the point lies on its pixel's ray, so it projects onto that pixel's centre."""
+    views = ViewSet.from_modality(sphere.thermal, torch.device("cpu"))
+    m = TSCMethod()
+    m.prepare(sphere.thermal, views, preset("fast").replace(lambda_dolp=1.0, dolp_gain="fixed"))
+    mesh = load_object("sphere")
+    centre = torch.tensor((mesh.bounds.mean(0) - views.offset) / views.scale, dtype=views.K.dtype)
+    radius = 0.5 * float(mesh.extents[0]) / views.scale
+    flat = torch.nonzero(views.masks.reshape(views.n_views, -1)[:2].reshape(-1)).squeeze(1)[::7]
+    vid, flat = flat // (views.height * views.width), flat % (views.height * views.width)
+    uv = torch.stack([flat % views.width, flat // views.width], 1).to(views.K.dtype)
+    o, d = views.rays(vid, uv)
+    oc = o - centre
+    b = (oc * d).sum(1)
+    t = -b - torch.sqrt(b * b - (oc * oc).sum(1) + radius**2)  # first hit on the sphere
+    x = o + t[:, None] * d
+    n = torch.nn.functional.normalize(x - centre, dim=1)
+    tilt = torch.nn.functional.normalize(n + torch.tensor([0.0, 0.0, 0.1], dtype=n.dtype), dim=1)
+    batch = PixelBatch(view_ids=vid, uv=uv, flat=flat, origins=o, dirs=d,
+                       mask=torch.ones_like(vid, dtype=torch.bool))  # fmt: skip
+    proj = project_to_views(x, views)
+    own = torch.zeros(len(x), views.n_views, dtype=torch.bool)
+    own[torch.arange(len(x)), vid] = True
+    sel = torch.arange(len(x))
+    got = []
+    for normals in (n, tilt):
+        surf = Surface(sel=sel, points=x, gradients=normals, normals=normals, features=x,
+                       hit=own[:, 0], f_star=t, projection=proj, vis=own)  # fmt: skip
+        m.dolp_views = "source"
+        source = float(m._dolp_term(surf, batch))
+        m.dolp_views = "all"  # float32 projections land within 1e-4 px of the centres
+        assert source == pytest.approx(float(m._dolp_term(surf, batch)), rel=1e-2)
+        got.append(source)
+    assert got[0] < 1e-7 and got[1] > 100 * got[0]  # noise-free: the true normals fit

@@ -114,8 +114,10 @@ class TrainConfig:
     :func:`tpmvs.recon.polsweep.emission_dolp`) against the paper's DoLP–zenith relation
     (Eq. 17, ``dolp_eta``) at the current normal's zenith. The AoLP says nothing about
     how far a normal leans towards or away from a camera it faces; the DoLP does, so
-    this holds the tilt of walls that all views see from one elevation. Thermal Stokes
-    images only (skipped with a warning otherwise). 0: off."""
+    this should hold the tilt of walls that all views see from one elevation. Thermal
+    Stokes images only (skipped with a warning otherwise). 0: off. Not in ``fast``: on
+    grooved and spot it made the observed Chamfer 1.11× and 1.16× worse at weight 30
+    with the source view, 1.3–2.8× with all views (``benchmarks/results/suite.md``)."""
     dolp_eta: float = 1.5
     """Refractive index of the zenith term's DoLP model (``lambda_dolp``)."""
     dolp_max_zenith_deg: float = 60.0
@@ -123,6 +125,10 @@ class TrainConfig:
     (at the current normal). Towards grazing view the DoLP climbs steeply across a
     pixel, and the lookups between pixel centres miss the model by 0.04–0.1 (at
     65–90°, on grooved's true surface) against 0.003–0.004 below 50°."""
+    dolp_views: str = "source"
+    """Which views the zenith term reads: ``source``, only the pixel whose ray found the
+    point (its DoLP is read where the ray is, whatever the surface's error), or
+    ``all`` the views that see it, at the point's projection (as TSC does)."""
     dolp_gain: str = "fit"
     """``fit``: the model DoLP is scaled by the least-squares gain of each batch, so only
     how the DoLP changes with the zenith counts, not its level (a wrong ``dolp_eta``, a

@@ -163,6 +163,9 @@ class TSCMethod(Method):
         if config.dolp_gain not in ("fit", "fixed"):
             raise InputError("dolp_gain", f"use 'fit' or 'fixed', got {config.dolp_gain!r}")
         self.fit_gain = config.dolp_gain == "fit"
+        self.dolp_views = config.dolp_views
+        if self.dolp_views not in ("source", "all"):
+            raise InputError("dolp_views", f"use 'source' or 'all', got {config.dolp_views!r}")
         self.dolp_max_zenith = math.radians(float(config.dolp_max_zenith_deg))
         if not 0 < self.dolp_max_zenith <= math.pi / 2:
             raise InputError(
@@ -249,11 +252,25 @@ class TSCMethod(Method):
         tangents = projected_tangents(phi, self.views.R)
         out = {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
         if self.dolp is not None:
-            out["dolp"] = self.lambda_dolp * self._dolp_term(surface)
+            out["dolp"] = self.lambda_dolp * self._dolp_term(surface, batch)
         return out
 
-    def _dolp_term(self, surface: Surface) -> torch.Tensor:
-        """The zenith term (unweighted) at the batch's surface points."""
+    def _dolp_term(self, surface: Surface, batch: PixelBatch | None = None) -> torch.Tensor:
+        """The zenith term (unweighted) at the batch's surface points; ``dolp_views``
+        ``source`` reads each point's own pixel of ``batch``."""
+        if self.dolp_views == "source" and batch is not None:
+            sel = surface.sel
+            vid, flat = batch.view_ids[sel], batch.flat[sel]
+            c = self.dolp.reshape(self.views.n_views, -1, 2)[vid, flat]
+            observed = (c[:, 0] / c[:, 1].clamp_min(1e-12))[:, None]
+            w = self.dolp_weights.reshape(self.views.n_views, -1)[vid, flat][:, None]
+            to_cam = -batch.dirs[sel][:, None]
+            seen = torch.ones_like(observed, dtype=torch.bool)
+            loss, self.dolp_gain = dolp_loss(
+                surface.normals, to_cam, observed, seen, self.dolp_eta, w, self.fit_gain,
+                self.dolp_max_zenith,
+            )  # fmt: skip
+            return loss
         proj = surface.projection
         if proj.uv is None:  # nearest pixel
             c = self.views.lookup(self.dolp, proj.flat)
