@@ -117,7 +117,7 @@ class TrainConfig:
     this should hold the tilt of walls that all views see from one elevation. Thermal
     Stokes images only (skipped with a warning otherwise). 0: off. Not in ``fast``: on
     grooved and spot it made the observed Chamfer 1.11× and 1.16× worse at weight 30
-    with the source view, 1.3–2.8× with all views (``benchmarks/results/suite.md``)."""
+    with the source view, 1.3–2.9× with all views (``benchmarks/results/suite.md``)."""
     dolp_eta: float = 1.5
     """Refractive index of the zenith term's DoLP model (``lambda_dolp``)."""
     dolp_max_zenith_deg: float = 60.0
