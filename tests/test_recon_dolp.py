@@ -155,17 +155,16 @@ def test_bad_zenith_options_are_refused_by_name(key, value, sphere):
         TSCMethod().prepare(sphere.thermal, views, cfg)
 
 
-def test_the_source_view_reads_the_pixel_the_point_came_from(sphere):
-    """``dolp_views="source"`` is the ``all`` term with each point seen by its own view
-    only: the point lies on its pixel's ray, so it projects onto that pixel's centre."""
-    views = ViewSet.from_modality(sphere.thermal, torch.device("cpu"))
-    m = TSCMethod()
-    m.prepare(sphere.thermal, views, preset("fast").replace(lambda_dolp=1.0, dolp_gain="fixed"))
+def _traced(views, stride: int = 7):
+    """Pixels of views 0 and 1 on the simulated sphere, their rays' first hits on the
+    analytic sphere and the true normals there (normalised units)."""
     mesh = load_object("sphere")
     centre = torch.tensor((mesh.bounds.mean(0) - views.offset) / views.scale, dtype=views.K.dtype)
     radius = 0.5 * float(mesh.extents[0]) / views.scale
-    flat = torch.nonzero(views.masks.reshape(views.n_views, -1)[:2].reshape(-1)).squeeze(1)[::7]
-    vid, flat = flat // (views.height * views.width), flat % (views.height * views.width)
+    hw = views.height * views.width
+    flat = torch.nonzero(views.masks.reshape(views.n_views, -1)[:2].reshape(-1)).squeeze(1)
+    flat = flat[::stride]
+    vid, flat = flat // hw, flat % hw
     uv = torch.stack([flat % views.width, flat // views.width], 1).to(views.K.dtype)
     o, d = views.rays(vid, uv)
     oc = o - centre
@@ -173,20 +172,60 @@ def test_the_source_view_reads_the_pixel_the_point_came_from(sphere):
     t = -b - torch.sqrt(b * b - (oc * oc).sum(1) + radius**2)  # first hit on the sphere
     x = o + t[:, None] * d
     n = torch.nn.functional.normalize(x - centre, dim=1)
-    tilt = torch.nn.functional.normalize(n + torch.tensor([0.0, 0.0, 0.1], dtype=n.dtype), dim=1)
     batch = PixelBatch(view_ids=vid, uv=uv, flat=flat, origins=o, dirs=d,
                        mask=torch.ones_like(vid, dtype=torch.bool))  # fmt: skip
+    return batch, x, n, t
+
+
+def _surface(x, normals, t, proj, vis):
+    sel = torch.arange(len(x))
+    return Surface(sel=sel, points=x, gradients=normals, normals=normals, features=x,
+                   hit=vis[:, 0], f_star=t, projection=proj, vis=vis)  # fmt: skip
+
+
+def test_the_source_view_reads_the_pixel_the_point_came_from(sphere):
+    """``dolp_views="source"`` is the ``all`` term with each point seen by its own view
+    only: the point lies on its pixel's ray, so it projects onto that pixel's centre."""
+    views = ViewSet.from_modality(sphere.thermal, torch.device("cpu"))
+    m = TSCMethod()
+    m.prepare(sphere.thermal, views, preset("fast").replace(lambda_dolp=1.0, dolp_gain="fixed"))
+    batch, x, n, t = _traced(views)
+    tilt = torch.nn.functional.normalize(n + torch.tensor([0.0, 0.0, 0.1], dtype=n.dtype), dim=1)
     proj = project_to_views(x, views)
     own = torch.zeros(len(x), views.n_views, dtype=torch.bool)
-    own[torch.arange(len(x)), vid] = True
-    sel = torch.arange(len(x))
+    own[torch.arange(len(x)), batch.view_ids] = True
     got = []
     for normals in (n, tilt):
-        surf = Surface(sel=sel, points=x, gradients=normals, normals=normals, features=x,
-                       hit=own[:, 0], f_star=t, projection=proj, vis=own)  # fmt: skip
+        surf = _surface(x, normals, t, proj, own)
         m.dolp_views = "source"
         source = float(m._dolp_term(surf, batch))
         m.dolp_views = "all"  # float32 projections land within 1e-4 px of the centres
         assert source == pytest.approx(float(m._dolp_term(surf, batch)), rel=1e-2)
         got.append(source)
     assert got[0] < 1e-7 and got[1] > 100 * got[0]  # noise-free: the true normals fit
+
+
+@pytest.mark.parametrize("phase", ["pixel", "latent"])
+def test_the_term_joins_the_loss_whatever_the_phase_rule(phase, sphere):
+    views = ViewSet.from_modality(sphere.thermal, torch.device("cpu"))
+    m = TSCMethod()
+    cfg = preset("fast").replace(lambda_dolp=2.0, phase=phase, phase_latent_start=0.0)
+    m.prepare(sphere.thermal, views, cfg)
+    m.set_progress(0.5)
+    batch, x, n, t = _traced(views)
+    tilt = torch.nn.functional.normalize(n + torch.tensor([0.0, 0.0, 0.1], dtype=n.dtype), dim=1)
+    proj = project_to_views(x, views)
+    surf = _surface(x, tilt, t, proj, proj.in_view)
+    out = m.loss(batch, surf)
+    assert float(out["dolp"]) == pytest.approx(2.0 * float(m._dolp_term(surf, batch)))
+    assert float(out["dolp"]) > 0
+
+
+def test_the_baselines_skip_the_term_and_say_so(sphere):
+    from tpmvs.baselines.mvas import MVASMethod
+
+    views = ViewSet.from_modality(sphere.thermal, torch.device("cpu"))
+    m = MVASMethod()
+    m.prepare(sphere.thermal, views, preset("fast").replace(lambda_dolp=1.0))
+    assert m.dolp is None
+    assert "method 'tpmvs'" in m.report["dolp_warning"]

@@ -172,8 +172,11 @@ class TSCMethod(Method):
                 "dolp_max_zenith_deg",
                 f"must be in (0, 90], got {config.dolp_max_zenith_deg!r}",
             )
-        if modality.name != "thermal" or modality.stokes is None:
-            why = "Stokes images" if modality.stokes is None else "thermal images"
+        if self.name != "tpmvs" or modality.name != "thermal" or modality.stokes is None:
+            why = (
+                f"method 'tpmvs', not {self.name!r}" if self.name != "tpmvs"
+                else "Stokes images" if modality.stokes is None else "thermal images"
+            )  # fmt: skip
             msg = f"lambda_dolp skipped: the zenith term needs {why} (the emitted DoLP)"
             self.report = {**(self.report or {}), "dolp_warning": msg}
             return
@@ -248,9 +251,10 @@ class TSCMethod(Method):
                 surface.normals, phi, self.views.R, surface.vis, w, self.phase_margin
             )
             self.flip_share = float(share)
-            return {"tsc": tsc}
-        tangents = projected_tangents(phi, self.views.R)
-        out = {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
+            out = {"tsc": tsc}
+        else:
+            tangents = projected_tangents(phi, self.views.R)
+            out = {"tsc": tsc_loss(surface.normals, tangents, surface.vis, w)}
         if self.dolp is not None:
             out["dolp"] = self.lambda_dolp * self._dolp_term(surface, batch)
         return out
