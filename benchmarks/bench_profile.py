@@ -42,7 +42,7 @@ def radius_profile(mesh: trimesh.Trimesh, axis_xy, heights, n_az: int) -> np.nda
     return r.reshape(Z.shape)
 
 
-def straight_runs(r_gt: np.ndarray, heights: np.ndarray, tol: float, min_len: int = 4):
+def straight_runs(r_gt: np.ndarray, tol: float, min_len: int = 4):
     """Index ranges where the GT radius stays constant within ``tol`` (vertical walls)."""
     runs, start = [], 0
     for i in range(1, len(r_gt) + 1):
@@ -71,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     lo, hi = gt.bounds[:, 2]
     z = np.linspace(lo + 0.005 * (hi - lo), hi - 0.02 * (hi - lo), a.heights)
     r_gt = np.nanmedian(radius_profile(gt, axis, z, a.azimuths), 1)
-    runs = straight_runs(r_gt, z, tol=1e-4 * diag)
+    runs = straight_runs(r_gt, tol=1e-4 * diag)
     curves = {}
     for item in a.runs:
         name, sep, folder = item.partition("=")

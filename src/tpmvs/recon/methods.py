@@ -151,7 +151,7 @@ class TSCMethod(Method):
     def _prepare_dolp(self, modality, views: ViewSet, config) -> None:
         """Maps of the zenith term (``config.lambda_dolp``): the emitted DoLP and its
         weights, or None with the reason in ``report["dolp_warning"]``."""
-        self.lambda_dolp = float(getattr(config, "lambda_dolp", 0.0))
+        self.lambda_dolp = float(config.lambda_dolp)
         self.dolp, self.dolp_gain = None, None
         if not self.lambda_dolp >= 0:
             raise InputError("lambda_dolp", f"must be >= 0, got {config.lambda_dolp!r}")
