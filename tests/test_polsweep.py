@@ -29,15 +29,23 @@ ETA, B_OBJ, B_ENV, EPS = 1.5, 70.0, 50.0, 0.9
 AXES = np.array([0.05, 0.035, 0.028])  # ellipsoid semi-axes (m)
 
 
-def ellipsoid_scene(n_views=24, width=96, height=72, b_obj=B_OBJ, axes=AXES, ball=None):
+def ellipsoid_scene(
+    n_views=24, width=96, height=72, b_obj=B_OBJ, axes=AXES, ball=None, elevations=(20.0,)
+):
     """Ellipsoid at the origin, turntable at 20°, Stokes from the emission model.
 
     ``ball``: ``(centre, radius)`` of a sphere beside it (it hides part of the
-    ellipsoid from some views, as a concavity's wall does)."""
+    ellipsoid from some views, as a concavity's wall does). ``elevations``: rings of
+    views that share ``n_views``, each ring's views between the previous ring's (as
+    ``tpmvs simulate --elevations``)."""
     r = axes.max()
     f = 0.7 * height / 2 / np.tan(np.arcsin(r / 0.4))
     K = np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
-    cams = turntable_cameras(n_views, 0.4, 20.0, K, width, height)
+    cams, start = [], 0.0
+    for el in elevations:
+        n = n_views // len(elevations)
+        cams += turntable_cameras(n, 0.4, el, K, width, height, start_deg=start)
+        start += 180.0 / n
     uv = pixel_grid(width, height)
     masks, stokes, aolp, depth, normals = [], [], [], [], []
     for cam in cams:
@@ -184,6 +192,17 @@ def test_first_basin_takes_the_nearest_consistent_depth():
     assert ps._first_basin(cost, 0.0).tolist() == cost.argmin(1).tolist()
 
 
+def _behind_front_px(views, fused, axes):
+    """How far (pixels) each fused point lies behind the first surface on its own ray."""
+    x = fused["points"].double().numpy() * views.scale + views.offset
+    c = views.centers[fused["view"]].double().numpy() * views.scale + views.offset
+    d = (x - c) / np.linalg.norm(x - c, axis=1, keepdims=True)
+    oa, da = c / axes, d / axes
+    a, b, q = (da * da).sum(1), (oa * da).sum(1), (oa * oa).sum(1) - 1
+    first = (-b - np.sqrt(np.clip(b * b - a * q, 0, None))) / a  # the near root
+    return (np.linalg.norm(x - c, axis=1) - first) / (0.4 / float(views.K[0, 0, 0]))
+
+
 @pytest.mark.parametrize("axes", [AXES, np.full(3, 0.04)], ids=["ellipsoid", "sphere"])
 def test_fused_points_are_the_first_surface_along_their_own_ray(axes):
     """The far side of a convex object fits the views' normals too (on a sphere most of
@@ -195,15 +214,32 @@ def test_fused_points_are_the_first_surface_along_their_own_ray(axes):
     zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
     cand = ps.normal_candidates(views, torch.as_tensor(mod.aolp), zen)
     fused = ps.fuse(views, ps.depth_maps(views, cand, cfg), cfg)
-    x = fused["points"].double().numpy() * views.scale + views.offset
-    c = views.centers[fused["view"]].double().numpy() * views.scale + views.offset
-    d = (x - c) / np.linalg.norm(x - c, axis=1, keepdims=True)
-    oa, da = c / axes, d / axes
-    a, b, q = (da * da).sum(1), (oa * da).sum(1), (oa * oa).sum(1) - 1
-    first = (-b - np.sqrt(np.clip(b * b - a * q, 0, None))) / a  # the near root
-    px = 0.4 / float(views.K[0, 0, 0])
-    behind = (np.linalg.norm(x - c, axis=1) - first) / px
+    behind = _behind_front_px(views, fused, axes)
     assert behind.max() < 3.0, f"{np.mean(behind > 3):.1%} of the points lie on the far side"
+
+
+def test_a_second_ring_finds_the_front_of_the_underside_not_its_far_side():
+    """With a ring below the first, the underside lies on the upper views' limb: a true
+    depth there projects a fraction of a pixel off their silhouettes. Read as free space
+    (``mask_level=0.99``), that made the front cost more than the far side, and the far
+    side's free segments run through the object (the suite's sphere: a dented
+    underside). Within a pixel of the silhouette, the depth is inside."""
+    axes = np.full(3, 0.04)
+    scene, _, _ = ellipsoid_scene(axes=axes, elevations=(20.0, -10.0))
+    mod = scene.thermal
+    views = ViewSet.from_modality(mod, "cpu", torch.float32)
+    zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
+    cand = ps.normal_candidates(views, torch.as_tensor(mod.aolp), zen)
+    found = {}
+    for level in (0.99, 0.01):
+        cfg = ps.SweepConfig(eta=ETA, occluded_deg=20.0, mask_level=level)
+        fused = ps.fuse(views, ps.depth_maps(views, cand, cfg), cfg)
+        found[level] = (len(fused["points"]), _behind_front_px(views, fused, axes))
+    n_old, behind_old = found[0.99]
+    n_new, behind_new = found[0.01]
+    assert np.sum(behind_old > 3) >= 5  # 12 far-side points, up to 32 px behind, when written
+    assert behind_new.max() < 3.0
+    assert n_new > 1.2 * n_old  # 5316 -> 8256 when written
 
 
 class _Sphere:
@@ -352,6 +388,8 @@ def test_few_points_shrink_the_carve_weights(ell, tmp_path):
         {"lambda_points": 1.0, "points_until": float("nan")},
         {"lambda_carve": 1.0, "carve_ref_points": -1},
         {"lambda_carve": 1.0, "carve_occluded_deg": -5.0},
+        {"lambda_carve": 1.0, "carve_mask_level": 1.0},
+        {"lambda_carve": 1.0, "carve_mask_level": -0.5},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):

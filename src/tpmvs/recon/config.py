@@ -108,6 +108,9 @@ class TrainConfig:
     """The sweep leaves out of a depth's cost the neighbour views that disagree by this
     many degrees or more (a wall in front of the point), if 3 remain
     (``SweepConfig.occluded_deg``). 0: every neighbour counts."""
+    carve_mask_level: float = 0.99
+    """The sweep takes a depth as off a neighbour's silhouette (free space) where that
+    view's bilinear mask is at most this (``SweepConfig.mask_level``)."""
     lambda_dolp: float = 0.0
     """Weight of the zenith term: in every view that sees a surface point, the DoLP of
     the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,

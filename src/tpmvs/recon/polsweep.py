@@ -128,6 +128,9 @@ class SweepConfig:
     true depth over ``max_cost_deg``, and the gaps between finned's fins kept no point."""
     min_views: int = 3
     """With ``occluded_deg``: neighbours that must remain in a depth's mean."""
+    mask_level: float = 0.99
+    """A neighbour sees the object at a depth where its bilinear mask there exceeds this
+    (below it, the depth is off its silhouette: free space, costing ``cap_deg``)."""
     max_cost_deg: float = 5.0
     """A depth whose mean cost is above this is dropped (8° kept 3× the points that lie
     over 3 px inside the object, on grooved)."""
@@ -189,7 +192,7 @@ def _costs(views, maps, ids, o, d, ts, nref, cfg):
     h = torch.einsum("kij,mkj->mki", views.K[ids], xc)
     uv = h[..., :2] / xc[..., 2:].clamp_min(1e-9)
     c = views.bilinear(maps, uv, ids)
-    inside = (c[..., 6] > 0.99) & (xc[..., 2] > 0)
+    inside = (c[..., 6] > cfg.mask_level) & (xc[..., 2] > 0)
     inside &= (uv[..., 0] >= 0) & (uv[..., 0] <= views.width - 1)
     inside &= (uv[..., 1] >= 0) & (uv[..., 1] <= views.height - 1)
     n1 = torch.nn.functional.normalize(c[..., 0:3], dim=-1)

@@ -166,10 +166,12 @@ class Run:
         self.carve, self.carve_report = None, None
         for name in (
             "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points",
-            "carve_occluded_deg", "points_deadzone_px",
+            "carve_occluded_deg", "points_deadzone_px", "carve_mask_level",
         ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
+        if not cfg.carve_mask_level < 1:
+            raise InputError("carve_mask_level", f"must be in [0, 1), got {cfg.carve_mask_level!r}")
         carve = cfg.lambda_carve > 0 or cfg.lambda_points > 0
         if carve and (cfg.method != "tpmvs" or self.modality.name != "thermal"):
             # the sweep reads the DoLP as thermal emission's: a part of the thermal TSC
@@ -199,7 +201,11 @@ class Run:
                 self.modality,
                 self.views,
                 aolp,
-                polsweep.SweepConfig(eta=cfg.carve_eta, occluded_deg=cfg.carve_occluded_deg),
+                polsweep.SweepConfig(
+                    eta=cfg.carve_eta,
+                    occluded_deg=cfg.carve_occluded_deg,
+                    mask_level=cfg.carve_mask_level,
+                ),
                 cfg.carve_margin_px,
                 cfg.seed,
             )
