@@ -218,14 +218,16 @@ def test_fused_points_are_the_first_surface_along_their_own_ray(axes):
     assert behind.max() < 3.0, f"{np.mean(behind > 3):.1%} of the points lie on the far side"
 
 
-def test_a_second_ring_finds_the_front_of_the_underside_not_its_far_side():
+@pytest.mark.parametrize("elevations", [(20.0,), (20.0, -10.0)], ids=["one-ring", "two-rings"])
+def test_a_limb_is_not_free_space(elevations):
     """With a ring below the first, the underside lies on the upper views' limb: a true
     depth there projects a fraction of a pixel off their silhouettes. Read as free space
     (``mask_level=0.99``), that made the front cost more than the far side, and the far
     side's free segments run through the object (the suite's sphere: a dented
-    underside). Within a pixel of the silhouette, the depth is inside."""
+    underside). Within a pixel of the silhouette the depth is inside (0.01, as ``fast``
+    with ``occluded_deg=20``): no point on the far side, with one ring or two."""
     axes = np.full(3, 0.04)
-    scene, _, _ = ellipsoid_scene(axes=axes, elevations=(20.0, -10.0))
+    scene, _, _ = ellipsoid_scene(axes=axes, elevations=elevations)
     mod = scene.thermal
     views = ViewSet.from_modality(mod, "cpu", torch.float32)
     zen = torch.as_tensor(ps.zenith_maps(mod.stokes, mod.masks, ETA))
@@ -235,11 +237,11 @@ def test_a_second_ring_finds_the_front_of_the_underside_not_its_far_side():
         cfg = ps.SweepConfig(eta=ETA, occluded_deg=20.0, mask_level=level)
         fused = ps.fuse(views, ps.depth_maps(views, cand, cfg), cfg)
         found[level] = (len(fused["points"]), _behind_front_px(views, fused, axes))
-    n_old, behind_old = found[0.99]
-    n_new, behind_new = found[0.01]
-    assert np.sum(behind_old > 3) >= 5  # 12 far-side points, up to 32 px behind, when written
+    (n_old, behind_old), (n_new, behind_new) = found[0.99], found[0.01]
+    if len(elevations) == 2:  # 12 far-side points, up to 32 px behind, when written
+        assert np.sum(behind_old > 3) >= 5
     assert behind_new.max() < 3.0
-    assert n_new > 1.2 * n_old  # 5316 -> 8256 when written
+    assert n_new > 1.15 * n_old  # 6696 -> 8278 and 5316 -> 8256 points when written
 
 
 class _Sphere:

@@ -110,7 +110,10 @@ class TrainConfig:
     (``SweepConfig.occluded_deg``). 0: every neighbour counts."""
     carve_mask_level: float = 0.99
     """The sweep takes a depth as off a neighbour's silhouette (free space) where that
-    view's bilinear mask is at most this (``SweepConfig.mask_level``)."""
+    view's bilinear mask is at most this (``SweepConfig.mask_level``). ``fast`` uses
+    0.01 (within a pixel of the silhouette is inside) with ``carve_occluded_deg=20``;
+    with 0.99 the sphere's underside seen by a second ring was dented (0.235 %
+    observed, 0.070 % with 0.01)."""
     lambda_dolp: float = 0.0
     """Weight of the zenith term: in every view that sees a surface point, the DoLP of
     the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,
@@ -323,6 +326,7 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     lambda_carve=200.0,
     carve_margin_px=2.0,  # 5 px left finned's gaps half filled (0.62x with 2, suite.md)
     carve_occluded_deg=20.0,  # a wall in front of a point in some views: finned 0.33x (suite.md)
+    carve_mask_level=0.01,  # a limb is not free space: two-ring sphere 0.30x (suite.md)
     # and pulls the surface onto the fused points for the first 40-60 % of the steps
     lambda_points=0.1,
     points_until=0.6,

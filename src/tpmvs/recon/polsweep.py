@@ -130,7 +130,15 @@ class SweepConfig:
     """With ``occluded_deg``: neighbours that must remain in a depth's mean."""
     mask_level: float = 0.99
     """A neighbour sees the object at a depth where its bilinear mask there exceeds this
-    (below it, the depth is off its silhouette: free space, costing ``cap_deg``)."""
+    (at or below it, the depth is off its silhouette: free space, costing ``cap_deg``).
+    With ``occluded_deg`` = 20, 0.01 (a depth within a pixel of the silhouette is
+    inside) is better: with 0.99 a true depth on a neighbour's limb falls a fraction of
+    a pixel outside and costs 30°. With a second ring below the first, the underside
+    lies on the upper views' limb; its front cost 15° where the far side cost 1°, and
+    the far side's free segments dented the sphere's underside (two rings: 0.235 →
+    0.070 % observed with 0.01; ``benchmarks/results/suite.md``, tenth session).
+    Without ``occluded_deg`` the limb's wrong normals then count in the mean instead,
+    and 0.4 % of a sphere's points lie on its far side (``tests/test_polsweep.py``)."""
     max_cost_deg: float = 5.0
     """A depth whose mean cost is above this is dropped (8° kept 3× the points that lie
     over 3 px inside the object, on grooved)."""
