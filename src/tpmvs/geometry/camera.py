@@ -81,7 +81,8 @@ def decompose_world_mat(world_mat: Any, name: str = "world_mat") -> tuple[np.nda
         raise InputError(name, "contains NaN or infinite entries")
     P = P[:3, :4]
     M = P[:, :3]
-    if abs(np.linalg.det(M)) < 1e-12 * max(1.0, np.abs(M).max() ** 3):
+    # |det M| < 1e-12 · max(1, max|M|)³, with M scaled first: huge entries do not overflow
+    if abs(np.linalg.det(M / max(1.0, np.abs(M).max()))) < 1e-12:
         raise InputError(name, "its left 3x3 block is singular: not a camera projection")
     K, R = rq(M)
     signs = np.diag(np.sign(np.diag(K)))
