@@ -339,6 +339,24 @@ def test_a_run_with_the_carve_term_writes_its_points_and_report(ell, tmp_path):
     assert all("carve" in h for h in hist)
 
 
+def test_the_sweep_gets_the_trainers_options(ell, tmp_path, monkeypatch):
+    """``carve_*`` options of the run reach the sweep's :class:`SweepConfig` unchanged."""
+    seen = []
+    real = ps.depth_maps
+
+    def spy(views, normals, cfg, progress=None):
+        seen.append(cfg)
+        return real(views, normals, cfg, progress)
+
+    monkeypatch.setattr(ps, "depth_maps", spy)
+    scene, _, _ = ell
+    opts = dict(carve_neighbours=4, carve_mask_level=0.3, carve_occluded_deg=15.0, carve_eta=1.7)
+    reconstruct(scene, tmp_path, tiny(lambda_carve=50.0, carve_points=64, **opts))
+    (cfg,) = seen
+    got = (cfg.neighbours, cfg.mask_level, cfg.occluded_deg, cfg.eta)
+    assert got == (4, 0.3, 15.0, 1.7)
+
+
 def test_the_pull_follows_its_schedule(ell, tmp_path):
     """``lambda_points`` holds, falls linearly over ``points_fade`` and is off from
     ``points_until`` on (closed form); in a run, the log has the term only before."""
@@ -392,6 +410,8 @@ def test_few_points_shrink_the_carve_weights(ell, tmp_path):
         {"lambda_carve": 1.0, "carve_occluded_deg": -5.0},
         {"lambda_carve": 1.0, "carve_mask_level": 1.0},
         {"lambda_carve": 1.0, "carve_mask_level": -0.5},
+        {"lambda_carve": 1.0, "carve_neighbours": 2},
+        {"lambda_carve": 1.0, "carve_neighbours": 6.5},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):

@@ -114,6 +114,9 @@ class TrainConfig:
     0.01 (within a pixel of the silhouette is inside) with ``carve_occluded_deg=20``;
     with 0.99 the sphere's underside seen by a second ring was dented (0.235 %
     observed, 0.070 % with 0.01)."""
+    carve_neighbours: int = 6
+    """Neighbour views the sweep compares with each reference view (and that fusion
+    asks to confirm a depth, ``SweepConfig.neighbours``); at least 3."""
     lambda_dolp: float = 0.0
     """Weight of the zenith term: in every view that sees a surface point, the DoLP of
     the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,

@@ -172,6 +172,10 @@ class Run:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
         if not cfg.carve_mask_level < 1:
             raise InputError("carve_mask_level", f"must be in [0, 1), got {cfg.carve_mask_level!r}")
+        if not (isinstance(cfg.carve_neighbours, int) and cfg.carve_neighbours >= 3):
+            raise InputError(
+                "carve_neighbours", f"must be an integer >= 3, got {cfg.carve_neighbours!r}"
+            )
         carve = cfg.lambda_carve > 0 or cfg.lambda_points > 0
         if carve and (cfg.method != "tpmvs" or self.modality.name != "thermal"):
             # the sweep reads the DoLP as thermal emission's: a part of the thermal TSC
@@ -205,6 +209,7 @@ class Run:
                     eta=cfg.carve_eta,
                     occluded_deg=cfg.carve_occluded_deg,
                     mask_level=cfg.carve_mask_level,
+                    neighbours=cfg.carve_neighbours,
                 ),
                 cfg.carve_margin_px,
                 cfg.seed,
