@@ -4,7 +4,10 @@ Each RUN is a ``bench_suite.py --out`` folder (``<object>/row.json`` per object)
 as ``LABEL=FOLDER``. Prints one Markdown table: per object, the observed-surface
 Chamfer (% of the diagonal), the mean normal error and the coverage of every run, and
 each later run's ratios (observed Chamfer, normal error) to the first. Objects missing
-from a run show a dash. Example (``benchmarks/results/suite.md``)::
+from a run show a dash. A last row gives each ratio's geometric mean over the objects
+both runs have, with their count: one object's ratio moves by 5-25 % from one seed to
+the next (``benchmarks/results/suite.md``, eleventh session), the mean of 13 by less.
+Example (``benchmarks/results/suite.md``)::
 
     python benchmarks/suite_compare.py fast=/tmp/s/base \\
         comp=/tmp/s/base_comp r075=/tmp/s/r075 --objects spot vase bottle
@@ -14,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -37,6 +41,7 @@ def table(runs: list[tuple[str, Path]], objects: list[str]) -> str:
     for label, _ in runs[1:]:
         head += [f"{label}/{runs[0][0]}: obs, normal"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    logs: list[list[tuple[float, float]]] = [[] for _ in runs[1:]]
     for name in objects:
         rows = [_row(folder, name) for _, folder in runs]
         if all(r is None for r in rows):
@@ -52,12 +57,23 @@ def table(runs: list[tuple[str, Path]], objects: list[str]) -> str:
                 f"{r['coverage']:.3f}",
             ]
         first = rows[0]
-        for r in rows[1:]:
+        for k, r in enumerate(rows[1:]):
             if first is None or r is None:
                 cells.append("—")
                 continue
             obs = r["chamfer_obs_pct"] / first["chamfer_obs_pct"]
-            cells.append(f"{obs:.2f}, {r['normal_deg'] / first['normal_deg']:.2f}")
+            nrm = r["normal_deg"] / first["normal_deg"]
+            logs[k].append((math.log(obs), math.log(nrm)))
+            cells.append(f"{obs:.2f}, {nrm:.2f}")
+        lines.append("| " + " | ".join(cells) + " |")
+    if len(runs) > 1:
+        cells = ["geometric mean of the ratios"] + ["", "", ""] * len(runs)
+        for pairs in logs:
+            if not pairs:
+                cells.append("—")
+                continue
+            g = [math.exp(sum(p[i] for p in pairs) / len(pairs)) for i in (0, 1)]
+            cells.append(f"{g[0]:.3f}, {g[1]:.3f} ({len(pairs)} objects)")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
