@@ -324,6 +324,38 @@ def test_a_point_behind_a_confirmed_surface_is_dropped(ell):
     assert not ps._behind_others(views, x, vid, keep, cfg, f).any()
 
 
+def test_a_point_another_view_sees_through_is_dropped(ell):
+    """View 5's depth at a point's projection lies 20 px beyond the point: view 5 looks
+    through it (free space). Nearer, or the point's own view, or a second view asked for:
+    the point stays."""
+    scene, _, _ = ell
+    views = ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
+    f = float(views.K[0, 0, 0])
+    o, d = views.rays(torch.tensor([0]), torch.tensor([[40.0, 30.0]]))
+    x = (o[0] + 0.9 * o[0].norm() * d[0])[None]
+    keep = torch.ones(1, dtype=torch.bool)
+    s = 2
+    hs, ws = (views.height + s - 1) // s, (views.width + s - 1) // s
+
+    def zmap_with(view, dz_px):
+        xc = x[0] @ views.R[view].T + views.t[view]
+        uv = (views.K[view] @ xc)[:2] / xc[2]
+        cell = int(torch.round(uv[1] / s)) * ws + int(torch.round(uv[0] / s))
+        zmap = torch.full((views.n_views, hs * ws), float("inf"), dtype=x.dtype)
+        zmap[view, cell] = xc[2] + dz_px * s * xc[2] / f
+        return zmap
+
+    def dropped(zmap, vid=0, free_views=1):
+        cfg = ps.SweepConfig(stride=s, free_views=free_views)
+        return bool(ps._in_free_space(views, x, torch.tensor([vid]), keep, zmap, cfg, f)[0])
+
+    assert dropped(zmap_with(5, 20.0))  # view 5 sees a surface behind the point
+    assert not dropped(zmap_with(5, -20.0))  # the point is hidden from view 5: no news
+    assert not dropped(zmap_with(5, 1.0))  # within tol_px: view 5 sees the point itself
+    assert not dropped(zmap_with(5, 20.0), vid=5)  # its own view does not vote
+    assert not dropped(zmap_with(5, 20.0), free_views=2)  # one view of the two asked
+
+
 def test_a_run_with_the_carve_term_writes_its_points_and_report(ell, tmp_path):
     scene, _, _ = ell
     res = reconstruct(scene, tmp_path, tiny(lambda_carve=50.0, carve_points=64))
@@ -351,10 +383,11 @@ def test_the_sweep_gets_the_trainers_options(ell, tmp_path, monkeypatch):
     monkeypatch.setattr(ps, "depth_maps", spy)
     scene, _, _ = ell
     opts = dict(carve_neighbours=4, carve_mask_level=0.3, carve_occluded_deg=15.0, carve_eta=1.7)
+    opts["carve_free_views"] = 2
     reconstruct(scene, tmp_path, tiny(lambda_carve=50.0, carve_points=64, **opts))
     (cfg,) = seen
-    got = (cfg.neighbours, cfg.mask_level, cfg.occluded_deg, cfg.eta)
-    assert got == (4, 0.3, 15.0, 1.7)
+    got = (cfg.neighbours, cfg.mask_level, cfg.occluded_deg, cfg.eta, cfg.free_views)
+    assert got == (4, 0.3, 15.0, 1.7, 2)
 
 
 def test_the_pull_follows_its_schedule(ell, tmp_path):
@@ -412,6 +445,8 @@ def test_few_points_shrink_the_carve_weights(ell, tmp_path):
         {"lambda_carve": 1.0, "carve_mask_level": -0.5},
         {"lambda_carve": 1.0, "carve_neighbours": 2},
         {"lambda_carve": 1.0, "carve_neighbours": 6.5},
+        {"lambda_carve": 1.0, "carve_free_views": -1},
+        {"lambda_carve": 1.0, "carve_free_views": 1.5},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):

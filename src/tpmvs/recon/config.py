@@ -117,6 +117,9 @@ class TrainConfig:
     carve_neighbours: int = 6
     """Neighbour views the sweep compares with each reference view (and that fusion
     asks to confirm a depth, ``SweepConfig.neighbours``); at least 3."""
+    carve_free_views: int = 0
+    """The sweep's fusion drops a point that this many other views see through (their
+    depths there lie farther, ``SweepConfig.free_views``). 0: off."""
     lambda_dolp: float = 0.0
     """Weight of the zenith term: in every view that sees a surface point, the DoLP of
     the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,

@@ -149,6 +149,10 @@ class SweepConfig:
     """Fusion: depths that agree within this many pixels (at their depth)."""
     min_agree: int = 3
     """Fusion: other views whose depth maps must agree."""
+    free_views: int = 0
+    """Fusion: a point that lies in front of the depths of ``free_views`` or more other
+    views, in the cells around its projection there (by more than ``tol_px``), is dropped:
+    those views see through it to a surface behind, so it sits in free space. 0: off."""
     chunk: int = 2048
 
 
@@ -289,6 +293,8 @@ def fuse(views: ViewSet, maps: list[dict[str, torch.Tensor]], cfg: SweepConfig) 
             agree[sel] += (inside & ((zj - xc[:, 2]).abs() <= tol)).long()
     keep = good & (agree >= cfg.min_agree)
     keep &= ~_behind_others(views, x, vid, keep, cfg, f)
+    if cfg.free_views > 0:
+        keep &= ~_in_free_space(views, x, vid, keep, zmap, cfg, f)
     cost = torch.cat([m["cost"] for m in maps])
     depth = torch.cat([m["depth"] for m in maps])
     return {"points": x[keep], "view": vid[keep], "depth": depth[keep], "cost": cost[keep]}
@@ -410,6 +416,35 @@ def free_space(
         "seconds": time.perf_counter() - t,
     }
     return term, report
+
+
+def _in_free_space(views, x, vid, keep, zmap, cfg, f) -> torch.Tensor:
+    """``(N,)`` bool: kept points that ``cfg.free_views`` or more other views see through.
+
+    A view ``j`` sees through a point when the point projects into cells of ``j`` whose
+    own depths (``zmap``: the sweep's depths under ``max_cost_deg``, the nearest of the
+    3×3 cells around) all lie farther than the point by more than ``tol_px``. Between finned's fins
+    a ray meets near-parallel normals from the gap's mouth down to its floor, and the
+    nearest views cannot tell the depths apart; a view from the side sees a fin's wall
+    behind such a point."""
+    V, H, W, s = views.n_views, views.height, views.width, cfg.stride
+    hs, ws = (H + s - 1) // s, (W + s - 1) // s
+    count = torch.zeros(len(x), dtype=torch.long, device=x.device)
+    idx = torch.nonzero(keep)[:, 0]
+    pts, pv = x[idx], vid[idx]
+    for j in range(V):
+        xc = pts @ views.R[j].T + views.t[j]
+        uv = (xc @ views.K[j].T)[:, :2] / xc[:, 2:].clamp_min(1e-9)
+        px = torch.round(uv / s).long()
+        inside = (px[:, 0] >= 0) & (px[:, 0] < ws) & (px[:, 1] >= 0) & (px[:, 1] < hs)
+        inside &= xc[:, 2] > 0
+        cell = px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1)
+        own = pv == j
+        near = -torch.nn.functional.max_pool2d(-zmap[j].view(1, hs, ws), 3, 1, 1).view(-1)
+        tol = cfg.tol_px * s * xc[:, 2] / f
+        seen_through = ~own & inside & torch.isfinite(near[cell]) & (xc[:, 2] < near[cell] - tol)
+        count[idx] += seen_through.long()
+    return count >= cfg.free_views
 
 
 def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:

@@ -172,10 +172,10 @@ class Run:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
         if not cfg.carve_mask_level < 1:
             raise InputError("carve_mask_level", f"must be in [0, 1), got {cfg.carve_mask_level!r}")
-        if not (isinstance(cfg.carve_neighbours, int) and cfg.carve_neighbours >= 3):
-            raise InputError(
-                "carve_neighbours", f"must be an integer >= 3, got {cfg.carve_neighbours!r}"
-            )
+        for name, low in (("carve_neighbours", 3), ("carve_free_views", 0)):
+            v = getattr(cfg, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise InputError(name, f"must be an integer >= {low}, got {v!r}")
         carve = cfg.lambda_carve > 0 or cfg.lambda_points > 0
         if carve and (cfg.method != "tpmvs" or self.modality.name != "thermal"):
             # the sweep reads the DoLP as thermal emission's: a part of the thermal TSC
@@ -210,6 +210,7 @@ class Run:
                     occluded_deg=cfg.carve_occluded_deg,
                     mask_level=cfg.carve_mask_level,
                     neighbours=cfg.carve_neighbours,
+                    free_views=cfg.carve_free_views,
                 ),
                 cfg.carve_margin_px,
                 cfg.seed,
