@@ -418,6 +418,18 @@ def free_space(
     return term, report
 
 
+def _cells(views: ViewSet, v: int, pts: torch.Tensor, s: int):
+    """Camera-frame ``xc`` of ``pts`` in view ``v``, the flat index of their ``s``×``s``
+    cell there and whether they project into the image, in front of the camera."""
+    hs, ws = (views.height + s - 1) // s, (views.width + s - 1) // s
+    xc = pts @ views.R[v].T + views.t[v]
+    uv = (xc @ views.K[v].T)[:, :2] / xc[:, 2:].clamp_min(1e-9)
+    px = torch.round(uv / s).long()
+    inside = (px[:, 0] >= 0) & (px[:, 0] < ws) & (px[:, 1] >= 0) & (px[:, 1] < hs)
+    inside &= xc[:, 2] > 0
+    return xc, px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1), inside
+
+
 def _in_free_space(views, x, vid, keep, zmap, cfg, f) -> torch.Tensor:
     """``(N,)`` bool: kept points that ``cfg.free_views`` or more other views see through.
 
@@ -433,12 +445,7 @@ def _in_free_space(views, x, vid, keep, zmap, cfg, f) -> torch.Tensor:
     idx = torch.nonzero(keep)[:, 0]
     pts, pv = x[idx], vid[idx]
     for j in range(V):
-        xc = pts @ views.R[j].T + views.t[j]
-        uv = (xc @ views.K[j].T)[:, :2] / xc[:, 2:].clamp_min(1e-9)
-        px = torch.round(uv / s).long()
-        inside = (px[:, 0] >= 0) & (px[:, 0] < ws) & (px[:, 1] >= 0) & (px[:, 1] < hs)
-        inside &= xc[:, 2] > 0
-        cell = px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1)
+        xc, cell, inside = _cells(views, j, pts, s)
         own = pv == j
         near = -torch.nn.functional.max_pool2d(-zmap[j].view(1, hs, ws), 3, 1, 1).view(-1)
         tol = cfg.tol_px * s * xc[:, 2] / f
@@ -456,12 +463,7 @@ def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:
     out = torch.zeros(len(x), dtype=torch.bool, device=x.device)
     pts = x[keep]
     for v in range(V):
-        xc = pts @ views.R[v].T + views.t[v]
-        uv = (xc @ views.K[v].T)[:, :2] / xc[:, 2:].clamp_min(1e-9)
-        px = torch.round(uv / s).long()
-        inside = (px[:, 0] >= 0) & (px[:, 0] < ws) & (px[:, 1] >= 0) & (px[:, 1] < hs)
-        inside &= xc[:, 2] > 0
-        cell = px[:, 1].clamp(0, hs - 1) * ws + px[:, 0].clamp(0, ws - 1)
+        xc, cell, inside = _cells(views, v, pts, s)
         zbuf = torch.full((hs * ws,), float("inf"), dtype=xc.dtype, device=xc.device)
         zbuf.scatter_reduce_(0, cell[inside], xc[inside, 2], reduce="amin")
         # the nearest point of the 3×3 cells around: a far-side point whose own pixel
