@@ -135,6 +135,7 @@ def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
         "fscore": m["fscore"],
         "unobserved_share": reg.get("unobserved_share", float("nan")),
         "thin_recall": reg.get("thin_recall", float("nan")),
+        "worst_band_recall": worst_band_recall(reg),
         "steps": res.steps,
         "train_cpu_min": res.train_s / 60 if args.threads == 1 else float("nan"),
         "cpu_min": cpu / 60,
@@ -151,6 +152,19 @@ def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
         row["from_run"], row["remesh_cpu_min"] = args.from_run, cpu / 60
     atomic_write_json(out / "row.json", row)
     return row
+
+
+def worst_band_recall(regions: dict) -> float:
+    """The lowest recall of the height bands that views see (unseen share < 0.5).
+
+    Coverage hardly moves when a thin part's tip is lost (the spindle at seed 1:
+    0.992), but that band's recall does (0.25, against 1.00 at seed 0)."""
+    bands = [
+        b["recall"]
+        for b in regions.get("by_height", [])
+        if b.get("unobserved_share", 1.0) < 0.5 and np.isfinite(b.get("recall", float("nan")))
+    ]
+    return float(min(bands)) if bands else float("nan")
 
 
 def remesh(scene, cfg, source: Path, out: Path):
@@ -183,6 +197,7 @@ COLUMNS = (
     ("fscore", "F@1%", "{:.3f}"),
     ("unobserved_share", "unseen GT share", "{:.3f}"),
     ("thin_recall", "recall, r<2px", "{:.3f}"),
+    ("worst_band_recall", "worst height band's recall", "{:.2f}"),
     ("cpu_min", "CPU min", "{:.2f}"),
     ("wall_min", "wall min", "{:.2f}"),
 )
@@ -388,6 +403,7 @@ def reevaluate(name: str, scene_dir: Path, out: Path) -> None:
         fscore=m["fscore"],
         unobserved_share=reg.get("unobserved_share", float("nan")),
         thin_recall=reg.get("thin_recall", float("nan")),
+        worst_band_recall=worst_band_recall(reg),
     )
     atomic_write_json(out / "row.json", row)
     print(f"{name}: re-evaluated", flush=True)

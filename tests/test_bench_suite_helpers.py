@@ -1,0 +1,48 @@
+"""The suite benchmark's summary helpers (``benchmarks/bench_suite.py``,
+``benchmarks/suite_compare.py``), on hand-made rows."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from bench_suite import worst_band_recall
+from suite_compare import table
+
+
+def test_worst_band_recall_leaves_out_unseen_bands():
+    bands = [
+        {"recall": 0.10, "unobserved_share": 0.9},  # mostly unseen: not counted
+        {"recall": 0.64, "unobserved_share": 0.43},
+        {"recall": 0.25, "unobserved_share": 0.0},
+        {"recall": float("nan"), "unobserved_share": 0.0},  # an empty band
+    ]
+    assert worst_band_recall({"by_height": bands}) == 0.25
+    assert math.isnan(worst_band_recall({}))  # no regions: no figure
+
+
+def _write(folder: Path, name: str, obs: float, deg: float) -> None:
+    row = {"chamfer_pct": obs, "chamfer_obs_pct": obs, "normal_deg": deg, "coverage": 0.99}
+    (folder / name).mkdir(parents=True)
+    (folder / name / "row.json").write_text(json.dumps(row))
+
+
+def test_compare_ends_with_the_geometric_mean_of_the_ratios(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for name, (oa, ob) in {"x": (0.1, 0.2), "y": (0.4, 0.2), "z": (0.3, 0.3)}.items():
+        _write(a, name, oa, 2.0)
+        _write(b, name, ob, 4.0)
+    _write(a, "only_a", 0.5, 1.0)  # not in b: not in the mean
+    last = table([("a", a), ("b", b)], ["x", "y", "z", "only_a"]).strip().splitlines()[-1]
+    # ratios 2, 0.5, 1 (geometric mean 1) and normals 2, 2, 2
+    assert last.startswith("| geometric mean of the ratios")
+    assert "1.000, 2.000 (3 objects)" in last
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q"]))
