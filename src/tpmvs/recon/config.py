@@ -116,10 +116,13 @@ class TrainConfig:
     observed, 0.070 % with 0.01)."""
     carve_neighbours: int = 6
     """Neighbour views the sweep compares with each reference view (and that fusion
-    asks to confirm a depth, ``SweepConfig.neighbours``); at least 3."""
+    asks to confirm a depth, ``SweepConfig.neighbours``); at least 3. 8 placed the
+    points closer on every suite object but left the meshes within the seed spread
+    (geometric mean 0.97×) for 1.2–2.4× the sweep's time, so ``fast`` keeps 6."""
     carve_free_views: int = 0
     """The sweep's fusion drops a point that this many other views see through (their
-    depths there lie farther, ``SweepConfig.free_views``). 0: off."""
+    depths there lie farther, ``SweepConfig.free_views``). 0: off (1 filled finned's
+    gaps: ``benchmarks/results/suite.md``)."""
     lambda_dolp: float = 0.0
     """Weight of the zenith term: in every view that sees a surface point, the DoLP of
     the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,

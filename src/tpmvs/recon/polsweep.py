@@ -435,10 +435,12 @@ def _in_free_space(views, x, vid, keep, zmap, cfg, f) -> torch.Tensor:
 
     A view ``j`` sees through a point when the point projects into cells of ``j`` whose
     own depths (``zmap``: the sweep's depths under ``max_cost_deg``, the nearest of the
-    3×3 cells around) all lie farther than the point by more than ``tol_px``. Between finned's fins
-    a ray meets near-parallel normals from the gap's mouth down to its floor, and the
-    nearest views cannot tell the depths apart; a view from the side sees a fin's wall
-    behind such a point."""
+    3×3 cells around) all lie farther than the point by more than ``tol_px``. Between
+    finned's fins a ray meets near-parallel normals from the gap's mouth down to its
+    floor, and the nearest views cannot tell the depths apart; a view from the side
+    sees a fin's wall behind such a point. With one view it drops most points more than
+    3 px outside an object, but also a third of finned's, whose gaps then fill (2.64×
+    worse; ``benchmarks/results/suite.md``, eleventh session), so it is off in ``fast``."""
     V, H, W, s = views.n_views, views.height, views.width, cfg.stride
     hs, ws = (H + s - 1) // s, (W + s - 1) // s
     count = torch.zeros(len(x), dtype=torch.long, device=x.device)
