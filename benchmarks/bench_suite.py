@@ -155,14 +155,16 @@ def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
 
 
 def worst_band_recall(regions: dict) -> float:
-    """The lowest recall of the height bands that views see (unseen share < 0.5).
+    """The lowest recall of the height bands that views see (unseen share < 0.1).
 
     Coverage hardly moves when a thin part's tip is lost (the spindle at seed 1:
-    0.992), but that band's recall does (0.25, against 1.00 at seed 0)."""
+    0.992), but that band's recall does (0.25; 1.00 at seed 0, whose worst band is
+    0.74, where the rod meets the base). Bands a tenth or more unseen (a base with one
+    ring) are left out: there recall falls for want of views, not of the method."""
     bands = [
         b["recall"]
         for b in regions.get("by_height", [])
-        if b.get("unobserved_share", 1.0) < 0.5 and np.isfinite(b.get("recall", float("nan")))
+        if b.get("unobserved_share", 1.0) < 0.1 and np.isfinite(b.get("recall", float("nan")))
     ]
     return float(min(bands)) if bands else float("nan")
 

@@ -18,7 +18,8 @@ from suite_compare import table
 def test_worst_band_recall_leaves_out_unseen_bands():
     bands = [
         {"recall": 0.10, "unobserved_share": 0.9},  # mostly unseen: not counted
-        {"recall": 0.64, "unobserved_share": 0.43},
+        {"recall": 0.20, "unobserved_share": 0.3},  # a base a third unseen: not counted
+        {"recall": 0.74, "unobserved_share": 0.05},
         {"recall": 0.25, "unobserved_share": 0.0},
         {"recall": float("nan"), "unobserved_share": 0.0},  # an empty band
     ]
