@@ -70,8 +70,10 @@ def source(name: str, meshes: Path) -> tuple[str | None, str]:
     return name, ""
 
 
-def capture_tag(views: int, elevations: list[float]) -> str:
-    return f"v{views}_e" + "_".join(f"{e:g}" for e in elevations)
+def capture_tag(views: int, elevations: list[float], size: tuple[int, int] = (320, 256)) -> str:
+    """The cache folder's capture part: ``v24_e20``, ``v24_e20_-10``, ``v24_e20_640x512``."""
+    tag = f"v{views}_e" + "_".join(f"{e:g}" for e in elevations)
+    return tag if tuple(size) == (320, 256) else tag + f"_{size[0]}x{size[1]}"
 
 
 def scene_for(
@@ -81,20 +83,27 @@ def scene_for(
     views: int,
     elevations: list[float],
     max_edge_px: float | None = 2.0,
+    size: tuple[int, int] = (320, 256),
 ) -> Path:
     """The cached scene folder of ``name`` (simulated on first use); ``max_edge_px``
-    goes to ``load_object`` (None: the mesh as it is, cached apart as ``__raw``)."""
+    goes to ``load_object`` (None: the mesh as it is, cached apart as ``__raw``);
+    ``size``: the sensor's width and height in pixels, with the default lens (the
+    object fills the same share of a larger frame, so it spans more pixels)."""
     from tpmvs.simulate import SimConfig, load_object, simulate_scene
+    from tpmvs.simulate.config import Sensor
 
     raw = "__raw" if max_edge_px is None else ""
-    folder = cache / f"{name}__{capture_tag(views, elevations)}{raw}"
+    folder = cache / f"{name}__{capture_tag(views, elevations, size)}{raw}"
     if (folder / "scene.json").is_file():
         return folder
     config = SimConfig(
+        sensor=Sensor(width=int(size[0]), height=int(size[1])),
         n_views=views,
         elevation_deg=elevations[0],
         elevations_deg=tuple(elevations) if len(elevations) > 1 else None,
     )
+    if max_edge_px is not None:  # load_object counts pixels of the 320-wide default camera
+        max_edge_px = max_edge_px * 320 / int(size[0])
     mesh = load_object(src, up=MESH_UP.get(name, "y"), max_edge_px=max_edge_px)
     simulate_scene(mesh, folder, config, progress=False, object_name=name)
     return folder
@@ -329,6 +338,11 @@ def main(argv: list[str] | None = None) -> int:
         help="camera ring elevations, degrees; the views are split over them (default: 20)",
     )  # fmt: skip
     ap.add_argument(
+        "--size", type=int, nargs=2, default=[320, 256], metavar=("W", "H"),
+        help="sensor size in pixels (default: 320 256); the object fills the same share "
+        "of the frame, so 640 512 doubles its size in pixels",
+    )  # fmt: skip
+    ap.add_argument(
         "--raw-meshes", action="store_true",
         help="simulate mesh files as they are (no smoothing of coarse meshes; "
         "tpmvs.simulate.load_object's max_edge_px=None)",
@@ -368,8 +382,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.table_only or (row_path.is_file() and not args.redo and not args.eval_only):
             continue
         scene_dir = scene_for(
-            name, src, cache, args.views, args.elevations, None if args.raw_meshes else 2.0
-        )
+            name, src, cache, args.views, args.elevations,
+            None if args.raw_meshes else 2.0, tuple(args.size),
+        )  # fmt: skip
         if args.eval_only:
             if row_path.is_file():
                 reevaluate(name, scene_dir, out / name)
