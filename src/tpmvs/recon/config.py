@@ -199,6 +199,11 @@ class TrainConfig:
     """With ``largest_component``, also keep every component that alone covers mask
     pixels in at least two views (:func:`tpmvs.recon.mesh.needed_components`): a thin
     part cut from the body stays, a shell enclosed by it or a floater does not."""
+    mesh_hull_px: float | None = None
+    """Clip the mesh to the silhouettes' visual hull grown by this many pixels
+    (:func:`tpmvs.recon.hull.hull_sdf`): the field's solid intersected with the hull, so
+    a sheet or blob that sticks out of every view's mask is cut off. None: no clip. A
+    surface inside the grown hull is meshed exactly as without it."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
     seed: int = 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -19,13 +20,25 @@ from tpmvs.render.views import split_scale_mat
 
 @torch.no_grad()
 def sdf_grid(
-    field: SDFField, resolution: int, block: int = 32, device=None, progress: bool = False
+    field: SDFField,
+    resolution: int,
+    block: int = 32,
+    device=None,
+    progress: bool = False,
+    clip: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> np.ndarray:
     """SDF sampled on ``resolution³`` points spanning ``[-1, 1]³`` (``[i, j, k]`` ↔ x, y, z).
 
     Blocks of ``block³`` points whose centre value exceeds the block's
     half-diagonal (an SDF cannot cross zero there, given ‖∇f‖ ≈ 1) are filled with
     that value instead of being evaluated: the surface is narrow, the grid not.
+
+    ``clip``: a second signed distance (``(M, 3)`` normalised points → ``(M,)``,
+    positive outside), such as the silhouettes' visual hull
+    (:func:`tpmvs.recon.hull.hull_sdf`). Where the field is negative the grid holds
+    ``max(f, clip)``: the field's solid intersected with the clip's. Points where the
+    field is positive keep ``f``, so a field whose solid lies inside the clip's meshes
+    exactly as without it.
     """
     if resolution < 8:
         raise InputError("mesh_resolution", f"must be at least 8, got {resolution}")
@@ -40,12 +53,22 @@ def sdf_grid(
         c = torch.stack([xs.mean(), ys.mean(), zs.mean()])[None]
         half = 0.5 * step * np.sqrt(len(xs) ** 2 + len(ys) ** 2 + len(zs) ** 2)
         fc = float(eval_sdf(field, c)[0])
-        if abs(fc) > 1.5 * half + 2 * step:
-            out[i : i + block, j : j + block, k : k + block] = fc
-            continue
-        pts = torch.stack(torch.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
-        f = eval_sdf(field, pts).reshape(len(xs), len(ys), len(zs))
-        out[i : i + block, j : j + block, k : k + block] = f.cpu().numpy()
+        far = 1.5 * half + 2 * step  # beyond this an SDF keeps its sign over the block
+        pts = None
+        if abs(fc) > far:
+            f = torch.full((len(xs) * len(ys) * len(zs),), fc, device=dev)
+        else:
+            pts = torch.stack(torch.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
+            f = eval_sdf(field, pts)
+        if clip is not None and fc < far and not float(clip(c)[0]) < -far:
+            if pts is None:
+                pts = torch.stack(torch.meshgrid(xs, ys, zs, indexing="ij"), -1).reshape(-1, 3)
+            neg = torch.nonzero(f < 0)[:, 0]
+            if len(neg):
+                f[neg] = torch.maximum(f[neg], clip(pts[neg]).to(f))
+        out[i : i + block, j : j + block, k : k + block] = (
+            f.reshape(len(xs), len(ys), len(zs)).cpu().numpy()
+        )
     return out
 
 
@@ -57,6 +80,7 @@ def extract_mesh(
     progress: bool = False,
     component_share: float = 1.0,
     silhouettes: tuple | None = None,
+    clip: Callable[[torch.Tensor], torch.Tensor] | None = None,
 ) -> trimesh.Trimesh:
     """Zero level set of ``field`` as a mesh in **world units**.
 
@@ -71,6 +95,8 @@ def extract_mesh(
             also keep the components that :func:`needed_components` finds the
             silhouettes need (thin parts cut from the body).
         progress: tqdm bar over grid blocks.
+        clip: a signed distance in normalised coordinates whose inside the mesh is
+            kept to (:func:`sdf_grid`), e.g. the silhouettes' visual hull.
 
     Raises:
         InputError: if the field has no zero crossing inside the grid.
@@ -78,7 +104,7 @@ def extract_mesh(
     from skimage.measure import marching_cubes
 
     s, c = split_scale_mat(scale_mat)
-    vol = sdf_grid(field, resolution, progress=progress)
+    vol = sdf_grid(field, resolution, progress=progress, clip=clip)
     if not (vol.min() < 0 < vol.max()):
         raise InputError("field", "has no zero level set inside the unit cube: nothing to mesh")
     step = 2.0 / (resolution - 1)

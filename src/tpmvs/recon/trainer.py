@@ -172,6 +172,10 @@ class Run:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
         if not cfg.carve_mask_level < 1:
             raise InputError("carve_mask_level", f"must be in [0, 1), got {cfg.carve_mask_level!r}")
+        hull_px = cfg.mesh_hull_px
+        number = isinstance(hull_px, (int, float)) and not isinstance(hull_px, bool)
+        if hull_px is not None and not (number and 0 <= hull_px < float("inf")):
+            raise InputError("mesh_hull_px", f"must be null or pixels >= 0, got {hull_px!r}")
         for name, low in (("carve_neighbours", 3), ("carve_free_views", 0)):
             v = getattr(cfg, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
@@ -422,6 +426,16 @@ def reconstruct(
 
 def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
     run.field.eval()
+    clip = None
+    if config.mesh_hull_px is not None:
+        from tpmvs.recon.hull import hull_sdf, signed_distance_maps
+
+        margin, views = float(config.mesh_hull_px), run.views
+        maps = signed_distance_maps(views)
+
+        def clip(x: torch.Tensor) -> torch.Tensor:
+            return hull_sdf(x.to(views.K), views, margin, maps)
+
     mesh = extract_mesh(
         run.field,
         run.modality.scale_mat,
@@ -432,6 +446,7 @@ def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
         silhouettes=(run.modality.cameras, run.modality.masks)
         if config.silhouette_components
         else None,
+        clip=clip,
     )
     write_mesh(mesh, out / "mesh.ply")
     if config.normal_maps:

@@ -1,0 +1,125 @@
+"""Mesh extraction clipped to a second signed distance: the silhouettes' visual hull
+(``TrainConfig.mesh_hull_px``, issue 12). Oracles: concentric and offset spheres
+(the intersection of two balls is the smaller one in closed form), and the masks of
+an analytic sphere."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from tpmvs.errors import InputError
+from tpmvs.fields.analytic import AnalyticSphere
+from tpmvs.recon.config import preset
+from tpmvs.recon.hull import hull_sdf
+from tpmvs.recon.mesh import extract_mesh, sdf_grid
+from tpmvs.recon.synthetic import sphere_scene
+from tpmvs.recon.trainer import reconstruct
+from tpmvs.render.views import ViewSet
+
+RES = 64
+CELL = 2.0 / (RES - 1)
+
+
+def ball(radius: float, centre=(0.0, 0.0, 0.0)):
+    """The exact SDF of a ball as a clip function."""
+    c = torch.tensor(centre, dtype=torch.float32)
+    return lambda x: (x.to(torch.float32) - c).norm(dim=-1) - radius
+
+
+def radii(mesh, centre=(0.0, 0.0, 0.0)) -> np.ndarray:
+    return np.linalg.norm(mesh.vertices - np.asarray(centre), axis=1)
+
+
+def test_a_clip_that_contains_the_solid_changes_nothing():
+    field = AnalyticSphere(0.5)
+    plain = sdf_grid(field, RES)
+    clipped = sdf_grid(field, RES, clip=ball(0.8))
+    np.testing.assert_array_equal(clipped, plain)  # bit for bit: positive f is kept
+
+
+def test_the_clipped_solid_is_the_intersection():
+    # a ball of 0.5 clipped by a ball of 0.3 around the same centre is the smaller ball
+    mesh = extract_mesh(AnalyticSphere(0.5), np.eye(4), RES, clip=ball(0.3))
+    r = radii(mesh)
+    assert np.abs(r - 0.3).max() < 0.5 * CELL
+    # without the clip, the larger one
+    assert np.abs(radii(extract_mesh(AnalyticSphere(0.5), np.eye(4), RES)) - 0.5).max() < 0.5 * CELL
+
+
+def test_deep_inside_blocks_that_are_skipped_for_the_field_are_clipped_too():
+    # a ball of 0.95: most 8^3 blocks lie deep inside it and are filled, not evaluated;
+    # a small clip ball away from the centre must still cut them away
+    centre = (0.4, -0.1, 0.2)
+    grid = sdf_grid(AnalyticSphere(0.95), RES, block=8, clip=ball(0.2, centre))
+    axis = np.linspace(-1, 1, RES)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    inside = grid < 0
+    dist = np.sqrt((x - centre[0]) ** 2 + (y - centre[1]) ** 2 + (z - centre[2]) ** 2)
+    # the negative grid points are those of the small ball (both balls' SDFs exact)
+    np.testing.assert_array_equal(inside, (dist < 0.2) & (np.sqrt(x**2 + y**2 + z**2) < 0.95))
+    mesh = extract_mesh(AnalyticSphere(0.95), np.eye(4), RES, clip=ball(0.2, centre))
+    assert np.abs(radii(mesh, centre) - 0.2).max() < 0.5 * CELL
+
+
+class SphereWithBlob(torch.nn.Module):
+    """A sphere of 0.5 and a blob (r = 0.15) stuck to it at +x: the union's SDF."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.a = AnalyticSphere(0.5)
+        self.b = AnalyticSphere(0.15, (0.58, 0.0, 0.0))
+
+    def sdf(self, x):
+        return torch.minimum(self.a.sdf(x), self.b.sdf(x))
+
+
+def test_the_visual_hull_cuts_a_blob_that_no_mask_shows_and_keeps_the_sphere():
+    # the masks are of the sphere alone (its normalised radius 0.5); the field also
+    # has a blob outside every silhouette, as a sheet beside a thin part would be
+    scene = sphere_scene(n_views=12, width=96, height=80, normalized_radius=0.5, fill=0.6)
+    views = ViewSet.from_modality(scene.thermal, dtype=torch.float64)
+    px = float(views.centers[0].norm() / views.K[0, 0, 0])  # one pixel at the centre
+    field = SphereWithBlob()
+
+    def clip(x):
+        return hull_sdf(x.to(views.K), views, 1.0)
+
+    eye = np.eye(4)
+    plain = extract_mesh(field, eye, RES)
+    cut = extract_mesh(field, eye, RES, clip=clip)
+    assert radii(plain).max() > 0.7  # the blob reaches 0.73
+    # clipped: every vertex within the grown silhouettes of the sphere (1 px margin, the
+    # pixel grid's 1.5 px, a cell), and the sphere itself intact (no vertex inside it)
+    assert radii(cut).max() < 0.5 + 2.5 * px + CELL
+    assert radii(cut).min() > 0.5 - 0.5 * CELL
+    far = cut.vertices[:, 0] < 0.2  # away from the blob: the sphere as it was
+    assert np.abs(radii(cut)[far] - 0.5).max() < 0.5 * CELL
+
+
+def test_the_trainer_clips_its_mesh_when_asked(tmp_path):
+    scene = sphere_scene(n_views=8, width=64, height=48)
+    cfg = preset("small").replace(epochs=1, steps_per_epoch=2, normal_maps=False, progress=False)
+    cfg = cfg.replace(mesh_resolution=48)
+    plain = reconstruct(scene, tmp_path / "plain", cfg)
+    tight = reconstruct(scene, tmp_path / "tight", cfg.replace(mesh_hull_px=0.0))
+    import trimesh
+
+    a, b = trimesh.load(plain.mesh_path), trimesh.load(tight.mesh_path)
+    # same field (same seed and steps); the clipped mesh lies inside the plain one's
+    # bounds, and within the masks' hull: a point of it projects into every mask
+    assert np.all(b.bounds[0] >= a.bounds[0] - 1e-9) and np.all(b.bounds[1] <= a.bounds[1] + 1e-9)
+    views = ViewSet.from_modality(scene.thermal, dtype=torch.float64)
+    s, c = scene.thermal.scale_mat[0, 0], scene.thermal.scale_mat[:3, 3]
+    pts = torch.as_tensor((b.vertices - c) / s)
+    px = float(views.centers[0].norm() / views.K[0, 0, 0])
+    assert float(hull_sdf(pts, views, 0.0).max()) < 2.5 * px
+
+
+@pytest.mark.parametrize("bad", [-1.0, "wide", True, float("nan"), float("inf")])
+def test_a_bad_hull_margin_is_named(tmp_path, bad):
+    scene = sphere_scene(n_views=4, width=32, height=24)
+    cfg = preset("small").replace(epochs=1, steps_per_epoch=1, mesh_hull_px=bad)
+    with pytest.raises(InputError, match="mesh_hull_px"):
+        reconstruct(scene, tmp_path, cfg)
