@@ -383,11 +383,42 @@ def test_the_sweep_gets_the_trainers_options(ell, tmp_path, monkeypatch):
     monkeypatch.setattr(ps, "depth_maps", spy)
     scene, _, _ = ell
     opts = dict(carve_neighbours=4, carve_mask_level=0.3, carve_occluded_deg=15.0, carve_eta=1.7)
-    opts["carve_free_views"] = 2
+    opts.update(carve_free_views=2, carve_min_sep_deg=12.5)
     reconstruct(scene, tmp_path, tiny(lambda_carve=50.0, carve_points=64, **opts))
     (cfg,) = seen
     got = (cfg.neighbours, cfg.mask_level, cfg.occluded_deg, cfg.eta, cfg.free_views)
     assert got == (4, 0.3, 15.0, 1.7, 2)
+    assert cfg.min_sep_deg == 12.5
+
+
+def _ring_views(n_views, elevations=(20.0,)):
+    scene, _, _ = ellipsoid_scene(n_views=n_views, width=32, height=24, elevations=elevations)
+    return ViewSet.from_modality(scene.thermal, "cpu", torch.float64)
+
+
+def _angles(views, ref, ids) -> np.ndarray:
+    """Degrees between view ``ref``'s direction to the origin and those of ``ids``."""
+    d = torch.nn.functional.normalize(views.centers, dim=1)
+    return np.degrees(np.arccos(np.clip((d[ids] @ d[ref]).numpy(), -1, 1)))
+
+
+def test_spread_neighbours_keep_the_baseline_of_a_sparser_ring():
+    v24, v48 = _ring_views(24), _ring_views(48)
+    # 24 views, on one ring or two, are 14 degrees or more apart: the same list, in order
+    for views in (v24, _ring_views(24, (20.0, -10.0))):
+        assert torch.equal(ps.neighbours(views, 6, 10.0), ps.neighbours(views, 6))
+    # 48 on a ring: every other view, at the angles of the 24-view ring's neighbours
+    spread = ps.neighbours(v48, 6, 10.0)
+    assert sorted(j % 2 for j in spread[0].tolist()) == [0] * 6
+    np.testing.assert_allclose(
+        np.sort(_angles(v48, 0, spread[0])), np.sort(_angles(v24, 0, ps.neighbours(v24, 6)[0]))
+    )
+    # the 6 nearest of 48 span half of that baseline
+    nearest = _angles(v48, 0, ps.neighbours(v48, 6)[0])
+    assert nearest.max() < 0.55 * _angles(v48, 0, spread[0]).max()
+    # too few views far enough apart: the nearest fill the list, none twice, never itself
+    wide = ps.neighbours(v24, 6, 40.0)
+    assert all(len(set(r)) == 6 and v not in r for v, r in enumerate(wide.tolist()))
 
 
 def test_the_pull_follows_its_schedule(ell, tmp_path):
@@ -447,6 +478,7 @@ def test_few_points_shrink_the_carve_weights(ell, tmp_path):
         {"lambda_carve": 1.0, "carve_neighbours": 6.5},
         {"lambda_carve": 1.0, "carve_free_views": -1},
         {"lambda_carve": 1.0, "carve_free_views": 1.5},
+        {"lambda_carve": 1.0, "carve_min_sep_deg": -1.0},
     ],
 )
 def test_bad_carve_options_are_named(ell, tmp_path, bad):

@@ -119,6 +119,10 @@ class TrainConfig:
     asks to confirm a depth, ``SweepConfig.neighbours``); at least 3. 8 placed the
     points closer on every suite object but left the meshes within the seed spread
     (geometric mean 0.97×) for 1.2–2.4× the sweep's time, so ``fast`` keeps 6."""
+    carve_min_sep_deg: float = 0.0
+    """The sweep's neighbours lie at least this far apart in direction, and from the
+    reference view (``SweepConfig.min_sep_deg``): a capture of more views keeps the
+    baseline of 24. 0: the nearest ``carve_neighbours`` views."""
     carve_free_views: int = 0
     """The sweep's fusion drops a point that this many other views see through (their
     depths there lie farther, ``SweepConfig.free_views``). 0: off (1 filled finned's

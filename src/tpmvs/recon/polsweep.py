@@ -94,13 +94,39 @@ def normal_candidates(views: ViewSet, aolp: torch.Tensor, zenith: torch.Tensor) 
     return torch.cat([n1, n2], -1)
 
 
-def neighbours(views: ViewSet, count: int) -> torch.Tensor:
-    """``(V, count)`` for every view the views whose directions to the origin are closest."""
+def neighbours(views: ViewSet, count: int, min_sep_deg: float = 0.0) -> torch.Tensor:
+    """``(V, count)`` for every view the views whose directions to the origin are closest,
+    nearest first.
+
+    ``min_sep_deg``: a view closer than this to the reference or to a neighbour already
+    taken is passed over (while enough views remain), so that a denser capture keeps the
+    baseline of a sparser one. With 48 views on a ring the 6 nearest span ±22.5° of
+    turntable angle, and the sweep's depths got worse than with 24 (finned: median
+    distance 0.66 → 1.50 px, more than 3 px outside 8 → 24 %); 24 views (one ring or
+    two) are 14° or more apart, and 10° keeps their neighbours as they were.
+    """
     d = torch.nn.functional.normalize(views.centers, dim=1)
     cos = d @ d.T
     cos.fill_diagonal_(-2.0)
     count = min(count, views.n_views - 1)
-    return torch.topk(cos, count, dim=1).indices
+    nearest = torch.topk(cos, count, dim=1).indices
+    if not min_sep_deg > 0:
+        return nearest
+    order = torch.argsort(cos, dim=1, descending=True)[:, : views.n_views - 1]
+    lim = float(np.cos(np.radians(min_sep_deg)))
+    out = []
+    for v in range(views.n_views):
+        taken = [v]
+        for j in order[v].tolist():
+            if len(taken) == count + 1:
+                break
+            if all(float(d[j] @ d[k]) < lim for k in taken):
+                taken.append(j)
+        rest = [j for j in order[v].tolist() if j not in taken]  # too few far enough apart
+        pick = taken[1:] + rest[: count + 1 - len(taken)]
+        # the nearest views already far enough apart: the same list, in the same order
+        out.append(nearest[v].tolist() if set(pick) == set(nearest[v].tolist()) else pick)
+    return torch.tensor(out, dtype=torch.long, device=views.centers.device)
 
 
 @dataclass
@@ -111,6 +137,9 @@ class SweepConfig:
     """Refractive index for the DoLP → zenith inversion."""
     neighbours: int = 6
     """Views compared with each reference view."""
+    min_sep_deg: float = 0.0
+    """Neighbours at least this far apart in direction, and from the reference
+    (:func:`neighbours`); 0: the nearest ``neighbours`` views."""
     stride: int = 2
     """Every ``stride``-th pixel (in both directions) of a mask gets a depth."""
     samples: int = 96
@@ -161,7 +190,7 @@ def depth_maps(
 ) -> list[dict[str, torch.Tensor]]:
     """Per view: ``uv`` ``(P, 2)``, ``depth`` (ray length, normalised units) and
     ``cost`` (mean capped angle, degrees) of every ``stride``-th mask pixel."""
-    nb = neighbours(views, cfg.neighbours)
+    nb = neighbours(views, cfg.neighbours, cfg.min_sep_deg)
     maps = torch.cat([normals, views.masks[..., None].to(normals.dtype)], -1)
     out = []
     for ref in range(views.n_views):
@@ -277,7 +306,7 @@ def fuse(views: ViewSet, maps: list[dict[str, torch.Tensor]], cfg: SweepConfig) 
     x, vid, good = torch.cat(pts), torch.cat(vid), torch.cat(good)
     agree = torch.zeros(len(x), dtype=torch.long, device=dev)
     f = float(views.K[:, 0, 0].mean())
-    nb = neighbours(views, cfg.neighbours)
+    nb = neighbours(views, cfg.neighbours, cfg.min_sep_deg)
     for v in range(V):
         sel = torch.nonzero((vid == v) & good)[:, 0]
         if len(sel) == 0:

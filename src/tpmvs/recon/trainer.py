@@ -166,7 +166,7 @@ class Run:
         self.carve, self.carve_report = None, None
         for name in (
             "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points",
-            "carve_occluded_deg", "points_deadzone_px", "carve_mask_level",
+            "carve_occluded_deg", "points_deadzone_px", "carve_mask_level", "carve_min_sep_deg",
         ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
@@ -215,6 +215,7 @@ class Run:
                     mask_level=cfg.carve_mask_level,
                     neighbours=cfg.carve_neighbours,
                     free_views=cfg.carve_free_views,
+                    min_sep_deg=cfg.carve_min_sep_deg,
                 ),
                 cfg.carve_margin_px,
                 cfg.seed,
