@@ -24,6 +24,8 @@ def test_fast_preset_uses_its_parts():
     cfg = preset("fast")
     assert cfg.field.kind == "grid" and cfg.visibility == "depth"
     assert cfg.tsc_weighting in ("reliability", "none")
+    # the twelfth session's two: the mesh clipped to the grown hull, spread neighbours
+    assert cfg.mesh_hull_px == 1.0 and cfg.carve_min_sep_deg == 10.0
 
 
 def test_fast_preset_moves_the_sphere_onto_the_truth(tmp_path):

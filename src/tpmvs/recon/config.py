@@ -122,7 +122,10 @@ class TrainConfig:
     carve_min_sep_deg: float = 0.0
     """The sweep's neighbours lie at least this far apart in direction, and from the
     reference view (``SweepConfig.min_sep_deg``): a capture of more views keeps the
-    baseline of 24. 0: the nearest ``carve_neighbours`` views."""
+    baseline of 24. 0: the nearest ``carve_neighbours`` views. ``fast`` uses 10: with
+    48 views on a ring the nearest 6 made finned 1.9x and the penguin 1.2x worse than 24
+    views; spread, 0.525 and 0.221 % (24 views: 0.484, 0.239). Captures of 24 views, on
+    one ring or two, keep the same neighbours in the same order."""
     carve_free_views: int = 0
     """The sweep's fusion drops a point that this many other views see through (their
     depths there lie farther, ``SweepConfig.free_views``). 0: off (1 filled finned's
@@ -206,8 +209,12 @@ class TrainConfig:
     mesh_hull_px: float | None = None
     """Clip the mesh to the silhouettes' visual hull grown by this many pixels
     (:func:`tpmvs.recon.hull.hull_sdf`): the field's solid intersected with the hull, so
-    a sheet or blob that sticks out of every view's mask is cut off. None: no clip. A
-    surface inside the grown hull is meshed exactly as without it."""
+    a sheet or blob that sticks out of a view's mask is cut off. None: no clip. A
+    surface inside the grown hull is meshed exactly as without it. ``fast`` uses 1: at
+    seed 1 the spindle grew a sheet beside its rod's lost tip, 10 px wide where the mask
+    is 2, and the clip took its observed Chamfer from 0.145 to 0.056 %; on the suite
+    (one ring, seed 0) penguin 0.93x, grooved 0.94x, the spindle 0.89x, the other ten
+    1.00-1.01x, for 4-5 s more of marching cubes (``benchmarks/results/suite.md``)."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
     seed: int = 0
@@ -345,12 +352,14 @@ _FAST = TrainConfig(  # what each option buys: benchmarks/results/fast.md
     carve_margin_px=2.0,  # 5 px left finned's gaps half filled (0.62x with 2, suite.md)
     carve_occluded_deg=20.0,  # a wall in front of a point in some views: finned 0.33x (suite.md)
     carve_mask_level=0.01,  # a limb is not free space: two-ring sphere 0.30x (suite.md)
+    carve_min_sep_deg=10.0,  # 48 views keep 24's baseline: finned 0.57x; 24 views as before
     # and pulls the surface onto the fused points for the first 40-60 % of the steps
     lambda_points=0.1,
     points_until=0.6,
     points_fade=0.2,
     carve_ref_points=6000,  # the warm spot's count, where the weights were chosen
     silhouette_components=True,  # a thin part the field cut from the body stays (suite.md)
+    mesh_hull_px=1.0,  # no sheet outside the masks: spindle seed 1 0.39x, none worse (suite.md)
     trace=TraceConfig(n_steps=24, n_samples=32, n_secant=6),
     vis=VisibilityConfig(n_steps=16),
     mesh_resolution=256,
