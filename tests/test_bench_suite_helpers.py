@@ -45,12 +45,12 @@ def test_compare_ends_with_the_geometric_mean_of_the_ratios(tmp_path):
     assert "1.000, 2.000 (3 objects)" in last
 
 
-if __name__ == "__main__":
-    sys.exit(pytest.main([__file__, "-q"]))
-
-
 def test_capture_tag_names_a_sensor_size_only_when_it_is_not_the_default():
     # the cached scenes of earlier sessions keep their folders' names
     assert capture_tag(24, [20.0]) == "v24_e20"
     assert capture_tag(24, [20.0, -10.0], (320, 256)) == "v24_e20_-10"
     assert capture_tag(48, [20.0], (640, 512)) == "v48_e20_640x512"
+
+
+if __name__ == "__main__":
+    sys.exit(pytest.main([__file__, "-q"]))
