@@ -5,6 +5,8 @@ an analytic sphere."""
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 import torch
@@ -103,13 +105,21 @@ def test_the_trainer_clips_its_mesh_when_asked(tmp_path):
     cfg = preset("small").replace(epochs=1, steps_per_epoch=2, normal_maps=False, progress=False)
     cfg = cfg.replace(mesh_resolution=48)
     plain = reconstruct(scene, tmp_path / "plain", cfg)
-    tight = reconstruct(scene, tmp_path / "tight", cfg.replace(mesh_hull_px=0.0))
+    # the same trained field, meshed again with the clip (a finished run, resumed: the
+    # documented re-mesh), so that the two meshes differ only by the clip; two trainings
+    # with one seed need not agree to the last bit across machines and thread counts
+    shutil.copytree(tmp_path / "plain", tmp_path / "tight")
+    tight = reconstruct(scene, tmp_path / "tight", cfg.replace(mesh_hull_px=0.0), resume=True)
+    assert tight.steps == plain.steps
     import trimesh
 
     a, b = trimesh.load(plain.mesh_path), trimesh.load(tight.mesh_path)
-    # same field (same seed and steps); the clipped mesh lies inside the plain one's
-    # bounds, and within the masks' hull: a point of it projects into every mask
-    assert np.all(b.bounds[0] >= a.bounds[0] - 1e-9) and np.all(b.bounds[1] <= a.bounds[1] + 1e-9)
+    # raising the field's negative values only moves each zero crossing along its grid
+    # edge towards the inside end, so the clipped mesh lies within the plain one's bounds
+    # (up to round-off: a millionth of the diagonal); and within the masks' hull: a point
+    # of it projects into every mask
+    tol = 1e-6 * float(np.linalg.norm(a.bounds[1] - a.bounds[0]))
+    assert np.all(b.bounds[0] >= a.bounds[0] - tol) and np.all(b.bounds[1] <= a.bounds[1] + tol)
     views = ViewSet.from_modality(scene.thermal, dtype=torch.float64)
     s, c = scene.thermal.scale_mat[0, 0], scene.thermal.scale_mat[:3, 3]
     pts = torch.as_tensor((b.vertices - c) / s)
