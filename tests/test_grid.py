@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from tpmvs.errors import InputError
+from tpmvs.fields import FieldConfig
 from tpmvs.fields.grid import GridFieldConfig, GridSDF, make_grid_field
 
 
@@ -147,3 +148,103 @@ def test_make_field_dispatches_to_the_grid():
     assert abs(f.sdf(torch.zeros(1, 3)).item() + 0.3) < 1e-6
     with pytest.raises(InputError, match="grid_options"):
         make_grid_field(FieldConfig(kind="grid", grid_options={"max_resolution": 3}))
+
+
+# ------------------------------------------------------------------ hashed levels
+
+
+def _naive_encoding(f: GridSDF, x: torch.Tensor) -> torch.Tensor:
+    """Trilinear features of one point, level by level, with the hash written out
+    per vertex in Python integers (the oracle for ``GridSDF.encode``)."""
+    b = f.cfg.bound
+    out = []
+    for lvl, res in enumerate(f.resolutions):
+        rows = f.table[int(f.offsets[lvl]) :]
+        u = [(float(c) + b) / (2 * b) * (res - 1) for c in x]
+        i0 = [min(max(int(v // 1), 0), res - 2) for v in u]
+        acc = torch.zeros(f.cfg.n_features, dtype=f.table.dtype)
+        for di in (0, 1):
+            for dj in (0, 1):
+                for dk in (0, 1):
+                    i, j, k = i0[0] + di, i0[1] + dj, i0[2] + dk
+                    if f.hashed[lvl]:
+                        row = (i * 1 ^ j * 2654435761 ^ k * 805459861) % 2**f.cfg.hash_log2
+                    else:
+                        row = i + res * (j + res * k)
+                    w = 1.0
+                    for d, c in zip((di, dj, dk), (0, 1, 2), strict=True):
+                        frac = u[c] - i0[c]
+                        w *= frac if d else 1 - frac
+                    acc = acc + w * rows[row]
+        out.append(acc)
+    return torch.cat(out)
+
+
+def test_hashed_levels_match_a_naive_reference():
+    # levels 5, 11, 24 and 52 vertices per axis; with 2^12 rows the two finest hash
+    f = _random_field(n_levels=4, base_res=5, max_res=52, hash_log2=12)
+    assert f.hashed == [False, False, True, True]
+    assert f.table.shape[0] == 5**3 + 11**3 + 2 * 2**12
+    x = _points(25)
+    enc = f.encode(x).detach()
+    for n in range(len(x)):
+        torch.testing.assert_close(enc[n], _naive_encoding(f, x[n]), atol=1e-12, rtol=0)
+
+
+def test_a_hash_larger_than_every_level_is_the_dense_grid():
+    x = _points(200)
+    dense = _random_field(seed=3)
+    roomy = _random_field(seed=3, hash_log2=16)  # 17^3 < 2^16: nothing hashed
+    assert not any(roomy.hashed)
+    torch.testing.assert_close(roomy.sdf(x), dense.sdf(x), atol=0, rtol=0)
+
+
+def test_hashed_field_gradients_match_autograd_and_gradcheck():
+    from torch.func import functional_call
+
+    f = _random_field(n_levels=3, base_res=5, max_res=40, hash_log2=12, feature_dim=2)
+    assert f.hashed[-1]
+    x = _points(300)
+    f.cfg.gradient = "autograd"
+    s_ref, g_ref = f.sdf_and_gradient(x)
+    f.cfg.gradient = "analytic"
+    s, g = f.sdf_and_gradient(x)
+    torch.testing.assert_close(s, s_ref, atol=1e-12, rtol=0)
+    torch.testing.assert_close(g, g_ref, atol=1e-10, rtol=1e-10)
+    small = _random_field(n_levels=2, base_res=3, max_res=20, hidden=4, hash_log2=12)
+    assert small.hashed == [False, True]
+    loss = _Eikonal(small)
+    table = small.table.detach().clone().requires_grad_(True)
+    pts = _points(4)
+
+    def fn(table):
+        return functional_call(loss, {"field.table": table}, (pts,))
+
+    assert torch.autograd.gradcheck(fn, (table,), eps=1e-6, atol=1e-6)
+
+
+def test_a_fine_grid_is_refused_dense_and_built_hashed():
+    with pytest.raises(InputError, match="hash_log2"):  # the message says what to do
+        GridSDF(GridFieldConfig(n_levels=6, max_res=512))
+    f = GridSDF(GridFieldConfig(n_levels=6, max_res=512, hash_log2=19))
+    assert f.resolutions[-1] == 512 and f.table.shape[0] <= 6 * 2**19
+    tv = f.tv_loss().item()
+    first_hashed = int(f.offsets[f.hashed.index(True)])
+    with torch.no_grad():  # the hashed rows have no neighbours: TV leaves them out
+        f.table[first_hashed:].normal_(0, 1.0)
+    assert f.tv_loss().item() == tv
+    x = _points(100).float()
+    s, g = f.sdf_and_gradient(x)
+    torch.testing.assert_close(s, x.norm(dim=-1) - f.cfg.init_radius)  # still the sphere
+
+
+@pytest.mark.parametrize("bad", [5, 27, True, 19.0, "19"])
+def test_a_bad_hash_size_is_named(bad):
+    with pytest.raises(InputError, match="hash_log2"):
+        GridSDF(GridFieldConfig(hash_log2=bad))
+
+
+def test_the_hash_reaches_the_field_through_grid_options():
+    cfg = FieldConfig(kind="grid", grid_options={"max_res": 256, "hash_log2": 16})
+    f = make_grid_field(cfg)
+    assert f.hashed[-1] and f.table.shape[0] < 256**3

@@ -11,6 +11,14 @@ that the Eikonal term can back-propagate through ``∇sdf`` (double backward).
 Coordinates are normalised (inside the unit sphere); the grids cover
 ``[-bound, bound]³`` and clamp outside it, where the sphere base keeps the SDF
 sensible. Levels are enabled coarse-to-fine by :meth:`GridSDF.set_step`.
+
+A level finer than ``2**hash_log2`` vertices (``GridFieldConfig.hash_log2``) keeps
+its features in a table of that many rows, addressed by a spatial hash of the
+vertex (the XOR of its coordinates times three large primes, as in Instant-NGP's
+multiresolution hash encoding). Colliding vertices share a row; the coarser,
+collision-free levels and the MLP tell them apart, and the surface, where the
+gradients are, is a small part of the cube. A last level at 256³ or 512³ then costs the
+memory and optimiser time of a dense level of ``2**hash_log2`` vertices.
 """
 
 from __future__ import annotations
@@ -40,6 +48,10 @@ class GridFieldConfig:
     """vertices per axis of the finest level."""
     n_features: int = 2
     """features stored per vertex and level."""
+    hash_log2: int = 0
+    """0: every level is a dense array. Otherwise a level with more than
+    ``2**hash_log2`` vertices is stored in a spatially hashed table of ``2**hash_log2``
+    rows (12–26), which bounds memory and optimiser time whatever ``max_res``."""
     hidden: int = 64
     """width of the MLP's hidden layers."""
     n_hidden_layers: int = 1
@@ -88,10 +100,13 @@ class GridSDF(SDFField):
         self.feature_dim = cfg.feature_dim
         growth = (cfg.max_res / cfg.base_res) ** (1 / max(cfg.n_levels - 1, 1))
         self.resolutions = [round(cfg.base_res * growth**lvl) for lvl in range(cfg.n_levels)]
-        sizes = [r**3 for r in self.resolutions]
+        sizes = table_sizes(cfg, self.resolutions)
+        self.hashed = [size < r**3 for size, r in zip(sizes, self.resolutions, strict=True)]
         offsets = torch.tensor([0, *sizes[:-1]]).cumsum(0)
         self.register_buffer("offsets", offsets, persistent=False)
         self.register_buffer("res_tensor", torch.tensor(self.resolutions), persistent=False)
+        self.register_buffer("hash_tensor", torch.tensor(self.hashed), persistent=False)
+        self.register_buffer("size_tensor", torch.tensor(sizes), persistent=False)
         self.table = nn.Parameter(torch.empty(sum(sizes), cfg.n_features).uniform_(-1e-4, 1e-4))
         layers: list[nn.Module] = []
         width = 3 + cfg.n_levels * cfg.n_features
@@ -173,8 +188,7 @@ class GridSDF(SDFField):
         f = p - p0  # fractional position, differentiable in x
         corners = _CORNERS.to(x.device)
         idx = p0.long()[:, :, None, :] + corners  # (N, L, 8, 3)
-        r = self.res_tensor[:n_act, None]
-        flat = idx[..., 0] + r * (idx[..., 1] + r * idx[..., 2]) + self.offsets[:n_act, None]
+        flat = self._rows(idx, n_act) + self.offsets[:n_act, None]
         table = self.table.index_select(0, flat.reshape(-1)).view(N, n_act, 8, n_f)
         sel = corners.bool()
         fac = torch.where(sel, f[:, :, None, :], 1 - f[:, :, None, :])  # (N, L, 8, 3)
@@ -196,6 +210,16 @@ class GridSDF(SDFField):
         if pad:
             jac = torch.cat([jac, jac.new_zeros(N, pad * n_f, 3)], dim=1)
         return enc, jac
+
+    def _rows(self, idx: torch.Tensor, n_act: int) -> torch.Tensor:
+        """Rows ``(N, L, 8)`` within each level's table of the vertices ``idx``
+        ``(N, L, 8, 3)``: x fastest on a dense level, the spatial hash on a hashed one."""
+        r = self.res_tensor[:n_act, None]
+        dense = idx[..., 0] + r * (idx[..., 1] + r * idx[..., 2])
+        if not any(self.hashed[:n_act]):
+            return dense
+        h = spatial_hash(idx) & (self.size_tensor[:n_act, None] - 1)
+        return torch.where(self.hash_tensor[:n_act, None], h, dense)
 
     def _analytic(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """SDF ``(N,)`` and gradient ``(N, 3)`` by forward-mode differentiation."""
@@ -270,9 +294,12 @@ class GridSDF(SDFField):
 
     def tv_loss(self) -> torch.Tensor:
         """Mean squared difference of neighbouring grid features over active levels
-        (a smoothness prior; scale-free across levels by multiplying with ``res``)."""
+        (a smoothness prior; scale-free across levels by multiplying with ``res``).
+        Hashed levels have no neighbours in their table and are left out."""
         total = self.table.new_zeros(())
         for lvl, res in enumerate(self.resolutions[: self.active_levels]):
+            if self.hashed[lvl]:
+                continue
             start = int(self.offsets[lvl])
             g = self.table[start : start + res**3].view(res, res, res, -1)  # (z, y, x, F)
             for d in range(3):
@@ -291,8 +318,42 @@ def _check_config(cfg: GridFieldConfig) -> None:
         raise InputError("init", f"must be 'sphere' or 'hull', got {cfg.init!r}")
     if cfg.init == "hull" and not 2 <= cfg.init_res <= 512:
         raise InputError("init_res", f"need 2 <= init_res <= 512, got {cfg.init_res}")
-    if cfg.max_res**3 * cfg.n_levels > 64 * 1024**2:
-        raise InputError("max_res", f"{cfg.max_res}^3 x {cfg.n_levels} levels is too big")
+    if isinstance(cfg.hash_log2, bool) or not isinstance(cfg.hash_log2, int):
+        raise InputError("hash_log2", f"must be an integer, got {cfg.hash_log2!r}")
+    if cfg.hash_log2 != 0 and not 12 <= cfg.hash_log2 <= 26:
+        raise InputError("hash_log2", f"must be 0 (dense) or 12-26, got {cfg.hash_log2}")
+    if cfg.max_res > 4096:  # the hash's products must stay exact in int64
+        raise InputError("max_res", f"must be at most 4096, got {cfg.max_res}")
+    growth = (cfg.max_res / cfg.base_res) ** (1 / max(cfg.n_levels - 1, 1))
+    res = [round(cfg.base_res * growth**lvl) for lvl in range(cfg.n_levels)]
+    rows = sum(table_sizes(cfg, res))
+    if rows > MAX_ROWS:
+        raise InputError(
+            "max_res",
+            f"{cfg.n_levels} levels up to {cfg.max_res}^3 need {rows / 1e6:.0f} M table rows "
+            f"(at most {MAX_ROWS / 1e6:.0f} M); hash the fine levels, e.g. hash_log2=19",
+        )
+
+
+MAX_ROWS = 64 * 1024**2
+"""Most rows all levels' tables may hold together (64 Mi: 512 MiB of float32 at two
+features, before the optimiser's state)."""
+
+_PRIMES = (1, 2654435761, 805459861)  # Instant-NGP's: x keeps its own bits
+
+
+def table_sizes(cfg: GridFieldConfig, resolutions: list[int]) -> list[int]:
+    """Rows of each level's table: ``res³``, or ``2**hash_log2`` where that is fewer."""
+    if cfg.hash_log2 == 0:
+        return [r**3 for r in resolutions]
+    return [min(r**3, 2**cfg.hash_log2) for r in resolutions]
+
+
+def spatial_hash(idx: torch.Tensor) -> torch.Tensor:
+    """The hash of integer vertex coordinates ``idx`` ``(..., 3)`` (non-negative int64,
+    before the table's mask): ``x·p0 XOR y·p1 XOR z·p2``. The products stay below
+    2^44 for coordinates below 2^12, so int64 holds them exactly."""
+    return (idx[..., 0] * _PRIMES[0]) ^ (idx[..., 1] * _PRIMES[1]) ^ (idx[..., 2] * _PRIMES[2])
 
 
 def make_grid_field(cfg: object | None = None) -> GridSDF:
