@@ -55,3 +55,23 @@ def test_fast_preset_reconstruct_writes_a_mesh(tmp_path):
     scene = sphere_scene(n_views=4, width=32, height=24, normalized_radius=0.5)
     res = reconstruct(scene, tmp_path / "run", _small_fast(epochs=1, steps_per_epoch=3))
     assert res.mesh_path.exists() and (tmp_path / "run" / "config.json").exists()
+
+
+def test_a_hashed_fine_grid_trains_and_resumes(tmp_path):
+    # every level but the coarsest in 2^12-row hashed tables: the field still moves
+    # onto the sphere, and a checkpoint of it loads into the same run
+    scene = sphere_scene(n_views=6, width=48, height=40, normalized_radius=0.5)
+    cfg = _small_fast()
+    cfg.field.grid_options = {**cfg.field.grid_options, "max_res": 64, "hash_log2": 12}
+    res = reconstruct(scene, tmp_path / "run", cfg)
+    assert res.field.hashed == [False, True, True, True, True]
+    dirs = torch.nn.functional.normalize(
+        torch.randn(2000, 3, generator=torch.Generator().manual_seed(0)), dim=1
+    )
+    with torch.no_grad():
+        err = res.field.sdf(0.5 * dirs).abs().mean().item()
+    assert err < 0.3 * 0.1  # started 0.1 off (radius 0.6)
+    again = reconstruct(scene, tmp_path / "run", cfg, resume=True)
+    assert again.steps == res.steps
+    with torch.no_grad():
+        torch.testing.assert_close(again.field.sdf(0.5 * dirs), res.field.sdf(0.5 * dirs))

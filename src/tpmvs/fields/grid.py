@@ -14,8 +14,8 @@ sensible. Levels are enabled coarse-to-fine by :meth:`GridSDF.set_step`.
 
 A level finer than ``2**hash_log2`` vertices (``GridFieldConfig.hash_log2``) keeps
 its features in a table of that many rows, addressed by a spatial hash of the
-vertex (the XOR of its coordinates times three large primes, as in Instant-NGP's
-multiresolution hash encoding). Colliding vertices share a row; the coarser,
+vertex (the XOR of its coordinates, y and z multiplied by large primes, as in
+Instant-NGP's multiresolution hash encoding). Colliding vertices share a row; the coarser,
 collision-free levels and the MLP tell them apart, and the surface, where the
 gradients are, is a small part of the cube. A last level at 256³ or 512³ then costs the
 memory and optimiser time of a dense level of ``2**hash_log2`` vertices.
@@ -98,8 +98,7 @@ class GridSDF(SDFField):
         _check_config(cfg)
         self.cfg = cfg
         self.feature_dim = cfg.feature_dim
-        growth = (cfg.max_res / cfg.base_res) ** (1 / max(cfg.n_levels - 1, 1))
-        self.resolutions = [round(cfg.base_res * growth**lvl) for lvl in range(cfg.n_levels)]
+        self.resolutions = level_resolutions(cfg)
         sizes = table_sizes(cfg, self.resolutions)
         self.hashed = [size < r**3 for size, r in zip(sizes, self.resolutions, strict=True)]
         offsets = torch.tensor([0, *sizes[:-1]]).cumsum(0)
@@ -324,9 +323,7 @@ def _check_config(cfg: GridFieldConfig) -> None:
         raise InputError("hash_log2", f"must be 0 (dense) or 12-26, got {cfg.hash_log2}")
     if cfg.max_res > 4096:  # the hash's products must stay exact in int64
         raise InputError("max_res", f"must be at most 4096, got {cfg.max_res}")
-    growth = (cfg.max_res / cfg.base_res) ** (1 / max(cfg.n_levels - 1, 1))
-    res = [round(cfg.base_res * growth**lvl) for lvl in range(cfg.n_levels)]
-    rows = sum(table_sizes(cfg, res))
+    rows = sum(table_sizes(cfg, level_resolutions(cfg)))
     if rows > MAX_ROWS:
         raise InputError(
             "max_res",
@@ -340,6 +337,12 @@ MAX_ROWS = 64 * 1024**2
 features, before the optimiser's state)."""
 
 _PRIMES = (1, 2654435761, 805459861)  # Instant-NGP's: x keeps its own bits
+
+
+def level_resolutions(cfg: GridFieldConfig) -> list[int]:
+    """Vertices per axis of each level: geometric from ``base_res`` to ``max_res``."""
+    growth = (cfg.max_res / cfg.base_res) ** (1 / max(cfg.n_levels - 1, 1))
+    return [round(cfg.base_res * growth**lvl) for lvl in range(cfg.n_levels)]
 
 
 def table_sizes(cfg: GridFieldConfig, resolutions: list[int]) -> list[int]:
