@@ -215,6 +215,13 @@ class TrainConfig:
     is 2, and the clip took its observed Chamfer from 0.145 to 0.056 %; on the suite
     (one ring, seed 0) penguin 0.93x, grooved 0.94x, the spindle 0.89x, the other ten
     1.00-1.01x, for 4-5 s more of marching cubes (``benchmarks/results/suite.md``)."""
+    grid_cell_px: float | None = None
+    """With a grid field: the finest level's cell may be at most this many pixels wide
+    at the object (the views' median pixel footprint at the origin). Where it is wider,
+    ``max_res`` doubles until it is not, and a level that would need more than 2^21
+    dense rows is hashed into 2^21 (``hash_log2=21``), unless the options set their
+    own. None: ``grid_options`` as given. ``fast`` uses 2: a 320x256 capture keeps its
+    128 (1.4 px a cell), a 640x512 one gets 256 (``config.json`` → ``resolved_grid``)."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
     seed: int = 0

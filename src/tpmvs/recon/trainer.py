@@ -12,7 +12,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -117,6 +117,49 @@ def planned_steps(scene: Scene, cfg: TrainConfig) -> int:
     return cfg.epochs * sampler.steps_per_pass(cfg.batch_pixels)
 
 
+GRID_HASH_LOG2 = 21
+"""Rows of a hashed level when :func:`fit_grid_to_pixels` refines the grid: 2^21 is a
+dense 128³ level's size (grooved: 0.183 % at 256³, 0.254 % with 2^19, 0.196 % dense)."""
+
+
+def pixel_footprint(views: ViewSet) -> float:
+    """The median over views of one pixel's width at the origin, normalised units."""
+    return float((views.centers.norm(dim=1) / views.K[:, 0, 0]).median())
+
+
+def fit_grid_to_pixels(fcfg, views: ViewSet, cell_px: float | None) -> dict | None:
+    """Refine a grid field's ``max_res`` (in ``fcfg.grid_options``, in place) until its
+    finest cell is at most ``cell_px`` pixels wide at the object (``TrainConfig.
+    grid_cell_px``). Returns what it chose (for ``config.json``), None when it does
+    nothing (no rule, or a field that is not a grid)."""
+    if cell_px is None:
+        return None
+    number = isinstance(cell_px, (int, float)) and not isinstance(cell_px, bool)
+    if not (number and 0 < cell_px < float("inf")):
+        raise InputError("grid_cell_px", f"must be null or pixels > 0, got {cell_px!r}")
+    if fcfg.kind != "grid":
+        return None
+    from tpmvs.fields.grid import GridFieldConfig
+
+    opts = dict(fcfg.grid_options or {})
+    known = {f.name for f in fields(GridFieldConfig)}
+    if set(opts) - known:  # make_grid_field names the unknown option
+        return None
+    grid = GridFieldConfig(**opts)
+    px = pixel_footprint(views)
+    res = grid.max_res
+    while 2 * grid.bound / (res - 1) > cell_px * px and res < 1024:
+        res *= 2
+    chosen = {"pixel": px, "max_res": res, "hash_log2": grid.hash_log2}
+    if res != grid.max_res:
+        opts["max_res"] = res
+        if "hash_log2" not in opts and res**3 > 2**GRID_HASH_LOG2:
+            opts["hash_log2"] = chosen["hash_log2"] = GRID_HASH_LOG2
+        fcfg.grid_options = opts
+    chosen["cell_px"] = 2 * grid.bound / (res - 1) / px
+    return chosen
+
+
 class Run:
     """State of one training run (field, method, optimiser, sampler)."""
 
@@ -129,6 +172,7 @@ class Run:
         self.views = ViewSet.from_modality(self.modality, device)
         fcfg = copy.deepcopy(cfg.field)
         fcfg.feature_dim = max(fcfg.feature_dim, self.method.feature_dim)
+        self.resolved_grid = fit_grid_to_pixels(fcfg, self.views, cfg.grid_cell_px)
         self.field = make_field(fcfg).to(device)
         if getattr(self.field, "needs_base", False):  # init="hull": the masks' visual hull
             from tpmvs.recon.hull import hull_sdf_grid
@@ -331,6 +375,7 @@ def reconstruct(
         "resolved_cpu_threads": threads,
         "steps_per_epoch": run.steps_per_epoch,
         "total_steps": run.total_steps,
+        "resolved_grid": run.resolved_grid,
     }
     report = getattr(run.method, "report", None)
     if report is not None:  # tpmvs.recon.phase: contrast with the room, phase
