@@ -328,7 +328,7 @@ def _check_config(cfg: GridFieldConfig) -> None:
         raise InputError(
             "max_res",
             f"{cfg.n_levels} levels up to {cfg.max_res}^3 need {rows / 1e6:.0f} M table rows "
-            f"(at most {MAX_ROWS / 1e6:.0f} M); hash the fine levels, e.g. hash_log2=19",
+            f"(at most {MAX_ROWS / 1e6:.0f} M); hash the fine levels, e.g. hash_log2=21",
         )
 
 
