@@ -39,8 +39,12 @@ def test_init_is_the_sphere():
     torch.testing.assert_close(g, x / r[:, None], atol=1e-12, rtol=0)
 
 
-def test_analytic_gradient_matches_autograd():
-    f = _random_field(feature_dim=3)
+@pytest.mark.parametrize(
+    "kw", [{}, {"n_levels": 3, "max_res": 40, "hash_log2": 12}], ids=["dense", "hashed"]
+)
+def test_analytic_gradient_matches_autograd(kw):
+    f = _random_field(feature_dim=3, **kw)
+    assert f.hashed[-1] == ("hash_log2" in kw)
     x = _points(300)
     f.cfg.gradient = "autograd"
     s_ref, g_ref = f.sdf_and_gradient(x)
@@ -199,18 +203,9 @@ def test_a_hash_larger_than_every_level_is_the_dense_grid():
     torch.testing.assert_close(roomy.sdf(x), dense.sdf(x), atol=0, rtol=0)
 
 
-def test_hashed_field_gradients_match_autograd_and_gradcheck():
+def test_the_eikonal_backward_through_a_hashed_level_passes_gradcheck():
     from torch.func import functional_call
 
-    f = _random_field(n_levels=3, base_res=5, max_res=40, hash_log2=12, feature_dim=2)
-    assert f.hashed[-1]
-    x = _points(300)
-    f.cfg.gradient = "autograd"
-    s_ref, g_ref = f.sdf_and_gradient(x)
-    f.cfg.gradient = "analytic"
-    s, g = f.sdf_and_gradient(x)
-    torch.testing.assert_close(s, s_ref, atol=1e-12, rtol=0)
-    torch.testing.assert_close(g, g_ref, atol=1e-10, rtol=1e-10)
     small = _random_field(n_levels=2, base_res=3, max_res=20, hidden=4, hash_log2=12)
     assert small.hashed == [False, True]
     loss = _Eikonal(small)
