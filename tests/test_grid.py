@@ -233,6 +233,14 @@ def test_a_fine_grid_is_refused_dense_and_built_hashed():
     torch.testing.assert_close(s, x.norm(dim=-1) - f.cfg.init_radius)  # still the sphere
 
 
+@pytest.mark.parametrize("name", ["max_res", "n_levels", "base_res", "hidden"])
+def test_a_non_integer_size_is_named(name):
+    with pytest.raises(InputError, match=name):
+        GridSDF(GridFieldConfig(**{name: "x"}))
+    with pytest.raises(InputError, match=name):
+        GridSDF(GridFieldConfig(**{name: 16.5}))
+
+
 @pytest.mark.parametrize("bad", [5, 27, True, 19.0, "19"])
 def test_a_bad_hash_size_is_named(bad):
     with pytest.raises(InputError, match="hash_log2"):

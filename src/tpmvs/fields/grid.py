@@ -307,6 +307,10 @@ class GridSDF(SDFField):
 
 
 def _check_config(cfg: GridFieldConfig) -> None:
+    for name in ("n_levels", "base_res", "max_res", "n_features", "hidden", "n_hidden_layers"):
+        v = getattr(cfg, name)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise InputError(name, f"must be an integer, got {v!r}")
     if cfg.n_levels < 1:
         raise InputError("n_levels", f"must be at least 1, got {cfg.n_levels}")
     if not 2 <= cfg.base_res <= cfg.max_res:

@@ -220,8 +220,10 @@ class TrainConfig:
     at the object (the views' median pixel footprint at the origin). Where it is wider,
     ``max_res`` doubles until it is not, and a level that would need more than 2^21
     dense rows is hashed into 2^21 (``hash_log2=21``), unless the options set their
-    own. None: ``grid_options`` as given. ``fast`` uses 2: a 320x256 capture keeps its
-    128 (1.4 px a cell), a 640x512 one gets 256 (``config.json`` → ``resolved_grid``)."""
+    own. None: ``grid_options`` as given (``fast``). With 2, a 320x256 capture keeps
+    ``fast``'s 128 (1.1-1.4 px a cell), a 640x512 one gets 256 (``config.json`` →
+    ``resolved_grid``); not in ``fast`` because the finer grid lost on spot, the vase
+    and finned (``benchmarks/results/suite.md``, thirteenth session)."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
     seed: int = 0

@@ -146,6 +146,8 @@ def fit_grid_to_pixels(fcfg, views: ViewSet, cell_px: float | None) -> dict | No
     if set(opts) - known:  # make_grid_field names the unknown option
         return None
     grid = GridFieldConfig(**opts)
+    if not all(isinstance(v, (int, float)) for v in (grid.max_res, grid.bound)):
+        return None  # make_grid_field names the bad value
     px = pixel_footprint(views)
     res = grid.max_res
     while 2 * grid.bound / (res - 1) > cell_px * px and res < 1024:
