@@ -370,8 +370,15 @@ def make_grid_field(cfg: object | None = None) -> GridSDF:
     fields; unknown names are an error), ``init_radius`` and ``feature_dim`` from
     ``cfg`` itself. A :class:`GridFieldConfig` or a plain dict is accepted too.
     """
+    return GridSDF(grid_config(cfg))
+
+
+def grid_config(cfg: object | None = None) -> GridFieldConfig:
+    """The :class:`GridFieldConfig` that :func:`make_grid_field` builds from ``cfg``
+    (the same inputs), checked: an unknown or bad option is an :class:`InputError`."""
     if isinstance(cfg, GridFieldConfig):
-        return GridSDF(cfg)
+        _check_config(cfg)
+        return cfg
     names = GridFieldConfig.__dataclass_fields__
     if isinstance(cfg, dict):
         opts = dict(cfg)
@@ -381,4 +388,6 @@ def make_grid_field(cfg: object | None = None) -> GridSDF:
     unknown = sorted(set(opts) - set(names))
     if unknown:
         raise InputError("grid_options", f"unknown option(s) {unknown}; known: {sorted(names)}")
-    return GridSDF(GridFieldConfig(**opts))
+    out = GridFieldConfig(**opts)
+    _check_config(out)
+    return out

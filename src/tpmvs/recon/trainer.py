@@ -12,7 +12,7 @@ import json
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -139,15 +139,10 @@ def fit_grid_to_pixels(fcfg, views: ViewSet, cell_px: float | None) -> dict | No
         raise InputError("grid_cell_px", f"must be null or pixels > 0, got {cell_px!r}")
     if fcfg.kind != "grid":
         return None
-    from tpmvs.fields.grid import GridFieldConfig
+    from tpmvs.fields.grid import grid_config
 
+    grid = grid_config(fcfg)  # names an unknown or bad option
     opts = dict(fcfg.grid_options or {})
-    known = {f.name for f in fields(GridFieldConfig)}
-    if set(opts) - known:  # make_grid_field names the unknown option
-        return None
-    grid = GridFieldConfig(**opts)
-    if not all(isinstance(v, (int, float)) for v in (grid.max_res, grid.bound)):
-        return None  # make_grid_field names the bad value
     px = pixel_footprint(views)
     res = grid.max_res
     while 2 * grid.bound / (res - 1) > cell_px * px and res < 1024:
