@@ -224,6 +224,15 @@ class TrainConfig:
     ``fast``'s 128 (1.1-1.4 px a cell), a 640x512 one gets 256 (``config.json`` →
     ``resolved_grid``); not in ``fast`` because the finer grid lost on spot, the vase
     and finned (``benchmarks/results/suite.md``, thirteenth session)."""
+    average_from: float | None = None
+    """Mesh (and write the normal maps of) the mean of the field's parameters over the
+    steps after this share of them (Polyak–Ruppert averaging,
+    :mod:`tpmvs.recon.averaging`), not the last step's field. None: the last step's.
+    The checkpoint keeps both, so ``--resume`` goes on averaging and a finished run can
+    be meshed either way."""
+    average_decay: float = 0.0
+    """With ``average_from``: 0 for the plain mean; in (0, 1) for a moving average that
+    weighs each step by ``decay`` less than the next (about ``1/(1-decay)`` steps)."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
     seed: int = 0

@@ -25,6 +25,7 @@ from tpmvs._provenance import environment
 from tpmvs.data.types import Scene
 from tpmvs.errors import InputError, TpmvsError
 from tpmvs.fields import SDFField, make_field
+from tpmvs.recon.averaging import ParameterAverage, check_average_options
 from tpmvs.recon.checkpoint import Snapshot, atomic_write_bytes, load_checkpoint, save_checkpoint
 from tpmvs.recon.config import TrainConfig
 from tpmvs.recon.mesh import extract_mesh, write_mesh
@@ -195,6 +196,11 @@ class Run:
         self.steps_per_epoch = cfg.steps_per_epoch or self.sampler.steps_per_pass(cfg.batch_pixels)
         self.total_steps = cfg.epochs * self.steps_per_epoch
         self.step = 0
+        check_average_options(cfg.average_from, cfg.average_decay)
+        self.average = None
+        if cfg.average_from is not None:  # steps done >= start: the last (1-share) of them
+            start = max(1, int(np.ceil(cfg.average_from * self.total_steps)))
+            self.average = ParameterAverage(start, cfg.average_decay)
         self.depth_vis = None
         if self.method.needs_visibility and cfg.visibility == "depth":
             from tpmvs.render.depth_visibility import DepthVisibility
@@ -267,7 +273,7 @@ class Run:
             self.carve_report["weight"] = self.carve.weight
 
     def state(self) -> dict:
-        return {
+        st = {
             "step": self.step,
             "modules": {k: m.state_dict() for k, m in self.modules.items()},
             "optim": self.optim.state_dict(),
@@ -275,6 +281,9 @@ class Run:
             "torch_rng": torch.get_rng_state(),
             "config": self.cfg.to_dict(),
         }
+        if self.average is not None:
+            st["average"] = self.average.state()
+        return st
 
     def load(self, st: dict) -> None:
         if st["config"]["field"] != self.cfg.to_dict()["field"]:
@@ -285,6 +294,8 @@ class Run:
         self.sampler.set_state(st["sampler"])
         torch.set_rng_state(st["torch_rng"])
         self.step = int(st["step"])
+        if self.average is not None and "average" in st:
+            self.average.load(st["average"])
         if hasattr(self.field, "set_step"):  # not in the state dict: the last step's levels
             self.field.set_step(max(self.step - 1, 0))
 
@@ -325,6 +336,8 @@ class Run:
             return None
         self.optim.step()
         self.step += 1
+        if self.average is not None:
+            self.average.update(self.field, self.step)
         logs["epoch"] = epoch
         return logs
 
@@ -469,6 +482,13 @@ def reconstruct(
 
 def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
     run.field.eval()
+    if run.average is not None and not run.average.copy_to(run.field):
+        print(
+            f"warning: average_from={config.average_from}: no step was averaged (the run "
+            f"stopped at step {run.step}, before step {run.average.start}, or its checkpoint "
+            "has no average with these settings); meshing the last step's field",
+            file=sys.stderr,
+        )
     clip = None
     if config.mesh_hull_px is not None:
         from tpmvs.recon.hull import hull_sdf, signed_distance_maps
