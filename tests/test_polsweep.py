@@ -432,6 +432,9 @@ def test_the_pull_follows_its_schedule(ell, tmp_path):
     assert got == pytest.approx([0.2, 0.2, 0.1, 0.05, 0.0, 0.0])
     assert points_weight(cfg.replace(points_fade=0.0), 0.59) == 0.2  # a step at until
     assert points_weight(TrainConfig(lambda_points=0.3), 0.999) == 0.3  # default: always on
+    floor = cfg.replace(points_floor=0.25)  # falls to 0.05 and stays there
+    got = [points_weight(floor, s) for s in (0.0, 0.4, 0.5, 0.6, 0.9)]
+    assert got == pytest.approx([0.2, 0.2, 0.125, 0.05, 0.05])
     scene, _, _ = ell
     reconstruct(scene, tmp_path, tiny(lambda_points=1.0, points_until=0.5, carve_points=64))
     hist = json.loads((tmp_path / "history.json").read_text())

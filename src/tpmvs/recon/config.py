@@ -86,6 +86,10 @@ class TrainConfig:
     points_fade: float = 0.0
     """The pull's weight falls linearly to 0 over this share of the steps before
     ``points_until`` (0: it stops at once)."""
+    points_floor: float = 0.0
+    """Share of ``lambda_points`` that stays on after ``points_until`` (0: the pull
+    stops). A weak pull to the end keeps a concavity's surface on the points while the
+    TSC term smooths the normals."""
     points_deadzone_px: float = 0.0
     """Fused points within this many pixels of the surface do not pull it (the pull is
     on the distance beyond). 0: every point pulls. Kept to the end of training

@@ -39,12 +39,14 @@ def schedule(cfg: TrainConfig, epoch: int) -> Weights:
 
 def points_weight(cfg: TrainConfig, progress: float) -> float:
     """``lambda_points`` at ``progress`` (share of the steps done): full, then a linear
-    fall over ``points_fade`` to 0 at ``points_until``, and 0 after."""
+    fall over ``points_fade`` to ``points_floor`` × full at ``points_until``, that after."""
+    floor = cfg.lambda_points * cfg.points_floor
     if progress >= cfg.points_until:
-        return 0.0
+        return floor
     if cfg.points_fade <= 0:
         return cfg.lambda_points
-    return cfg.lambda_points * min(1.0, (cfg.points_until - progress) / cfg.points_fade)
+    share = min(1.0, (cfg.points_until - progress) / cfg.points_fade)
+    return floor + (cfg.lambda_points - floor) * share
 
 
 def make_batch(views: ViewSet, sampler: PixelSampler, n: int) -> PixelBatch:

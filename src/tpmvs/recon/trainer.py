@@ -214,6 +214,7 @@ class Run:
         for name in (
             "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points",
             "carve_occluded_deg", "points_deadzone_px", "carve_mask_level", "carve_min_sep_deg",
+            "points_floor",
         ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
