@@ -571,3 +571,27 @@ def test_leaving_out_occluded_views_finds_the_surface_behind_a_wall():
         found.append(int(np.sum((d_ell < px) & near)))
     assert found[1] > 1.3 * found[0], found  # 112 -> 179 points when written
     assert max(worst) < 1.0, worst  # px, 95th percentile: 0.62 and 0.66
+
+
+def test_points_outside_a_silhouette_are_dropped_and_surface_points_kept(ell):
+    """``outside_hull``: the ellipsoid's own surface points stay (they lie inside every
+    mask, to the binary mask's half pixel), the same points moved 4 px outwards along
+    their normal leave the mask of the view that sees them at its limb and go."""
+    scene, _, _ = ell
+    views = ViewSet.from_modality(scene.thermal, torch.device("cpu"))
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(2000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    x = u * AXES  # on the ellipsoid (world = normalised × scale, centre 0)
+    n = x / AXES**2
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    side = np.abs(n[:, 2]) < 0.3  # normals a view of the 20° ring sees edge-on
+    x, n = x[side], n[side]
+    px = 0.4 / float(views.K[0, 0, 0])  # one pixel at the object's distance (world)
+    to_norm = lambda w: torch.as_tensor(w / views.scale).to(views.K)  # noqa: E731
+    on = ps.outside_hull(views, to_norm(x), 1.5)
+    out = ps.outside_hull(views, to_norm(x + 4 * px * n), 1.5)
+    inner = ps.outside_hull(views, to_norm(x - 2 * px * n), 0.0)
+    assert not on.any() and not inner.any()
+    assert out.all()
+    assert not ps.outside_hull(views, to_norm(x + 4 * px * n), 6.0).any()  # within margin

@@ -134,6 +134,10 @@ class TrainConfig:
     """The sweep's fusion drops a point that this many other views see through (their
     depths there lie farther, ``SweepConfig.free_views``). 0: off (1 filled finned's
     gaps: ``benchmarks/results/suite.md``)."""
+    carve_hull_px: float = 0.0
+    """The sweep's fusion drops a point more than this many pixels outside a view's mask
+    (``SweepConfig.hull_px``): off the surface by at least that much, whatever its views
+    agreed on. 0: off."""
     lambda_dolp: float = 0.0
     """Weight of the zenith term: in every view that sees a surface point, the DoLP of
     the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,

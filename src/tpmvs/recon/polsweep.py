@@ -182,6 +182,10 @@ class SweepConfig:
     """Fusion: a point that lies in front of the depths of ``free_views`` or more other
     views, in the cells around its projection there (by more than ``tol_px``), is dropped:
     those views see through it to a surface behind, so it sits in free space. 0: off."""
+    hull_px: float = 0.0
+    """Fusion: a point that projects more than this many pixels outside any view's mask
+    is dropped (:func:`outside_hull`). The object lies inside every silhouette, so such
+    a point is that far off the surface whatever its views agreed on. 0: off."""
     chunk: int = 2048
 
 
@@ -324,6 +328,8 @@ def fuse(views: ViewSet, maps: list[dict[str, torch.Tensor]], cfg: SweepConfig) 
     keep &= ~_behind_others(views, x, vid, keep, cfg, f)
     if cfg.free_views > 0:
         keep &= ~_in_free_space(views, x, vid, keep, zmap, cfg, f)
+    if cfg.hull_px > 0:
+        keep &= ~outside_hull(views, x, cfg.hull_px)
     cost = torch.cat([m["cost"] for m in maps])
     depth = torch.cat([m["depth"] for m in maps])
     return {"points": x[keep], "view": vid[keep], "depth": depth[keep], "cost": cost[keep]}
@@ -483,6 +489,25 @@ def _in_free_space(views, x, vid, keep, zmap, cfg, f) -> torch.Tensor:
         seen_through = ~own & inside & torch.isfinite(near[cell]) & (xc[:, 2] < near[cell] - tol)
         count[idx] += seen_through.long()
     return count >= cfg.free_views
+
+
+def outside_hull(views: ViewSet, x: torch.Tensor, margin_px: float) -> torch.Tensor:
+    """``(N,)`` bool: points of ``x`` (normalised) that project more than ``margin_px``
+    pixels outside the mask of at least one view they fall in (the mask's signed
+    distance, :func:`tpmvs.recon.hull.mask_signed_distance`, read bilinearly)."""
+    from tpmvs.recon.hull import signed_distance_maps
+
+    out = torch.zeros(len(x), dtype=torch.bool, device=x.device)
+    if len(x) == 0:
+        return out
+    maps = signed_distance_maps(views)
+    for i in range(0, len(x), 8192):  # (points, views) at a time
+        uv, depth = views.project(x[i : i + 8192])
+        inside = (uv[..., 0] >= 0) & (uv[..., 0] <= views.width - 1)
+        inside &= (uv[..., 1] >= 0) & (uv[..., 1] <= views.height - 1) & (depth > 0)
+        d = views.bilinear(maps, uv)[..., 0]
+        out[i : i + 8192] = (inside & (d > margin_px)).any(dim=1)
+    return out
 
 
 def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:

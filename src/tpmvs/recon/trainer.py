@@ -214,7 +214,7 @@ class Run:
         for name in (
             "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points",
             "carve_occluded_deg", "points_deadzone_px", "carve_mask_level", "carve_min_sep_deg",
-            "points_floor",
+            "points_floor", "carve_hull_px",
         ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
@@ -264,6 +264,7 @@ class Run:
                     neighbours=cfg.carve_neighbours,
                     free_views=cfg.carve_free_views,
                     min_sep_deg=cfg.carve_min_sep_deg,
+                    hull_px=cfg.carve_hull_px,
                 ),
                 cfg.carve_margin_px,
                 cfg.seed,
