@@ -123,6 +123,7 @@ def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
     cfg = with_overrides(preset(args.preset), args.set)
     cfg.progress = False
     cfg.normal_maps = False
+    cfg.confidence_map = False  # written by reconstruct; the suite times training and mesh
     cfg.cpu_threads = args.threads
     scene = load_scene(scene_dir, modalities=("thermal",))
     t, c = time.perf_counter(), time.process_time()

@@ -64,7 +64,20 @@ def views_seeing(
     tol: float | None = None,
     intersector: Any = None,
 ) -> np.ndarray:
-    """``(N,)`` number of ``cameras`` that see each surface point of ``mesh``.
+    """``(N,)`` number of ``cameras`` that see each surface point of ``mesh``
+    (:func:`visibility_matrix` summed over the views)."""
+    return visibility_matrix(points, normals, mesh, cameras, tol, intersector).sum(1)
+
+
+def visibility_matrix(
+    points: np.ndarray,
+    normals: np.ndarray,
+    mesh: trimesh.Trimesh,
+    cameras: list[Camera],
+    tol: float | None = None,
+    intersector: Any = None,
+) -> np.ndarray:
+    """``(N, V)`` bool: camera ``v`` sees surface point ``n`` of ``mesh``.
 
     A camera sees ``p`` (outward normal ``n``) when ``p`` projects inside its image,
     ``n`` faces the camera, and the camera's ray towards ``p`` first meets the mesh
@@ -77,8 +90,8 @@ def views_seeing(
     diag = float(np.linalg.norm(mesh.bounds[1] - mesh.bounds[0]))
     tol = 1e-3 * diag if tol is None else tol
     ray = intersector if intersector is not None else _intersector(mesh)
-    count = np.zeros(len(points), np.int64)
-    for cam in cameras:
+    out = np.zeros((len(points), len(cameras)), bool)
+    for j, cam in enumerate(cameras):
         c = -cam.R.T @ cam.t
         xc = points @ cam.R.T + cam.t
         z = xc[:, 2]
@@ -102,8 +115,8 @@ def views_seeing(
         if len(ri):
             first = np.linalg.norm(loc - c, axis=1)
             seen[ri] = first >= dist[ri] - tol
-        count[idx[seen]] += 1
-    return count
+        out[idx[seen], j] = True
+    return out
 
 
 def vertex_curvature(mesh: trimesh.Trimesh) -> np.ndarray:
@@ -303,6 +316,29 @@ def render_error(
 ) -> Path:
     """PNG of the GT surface coloured by signed error (``error_colors``) from the first
     view, the view a quarter turn on, and from 45° below; grey: seen by no view."""
+    diag = float(np.linalg.norm(gt.bounds[1] - gt.bounds[0]))
+    default = "signed distance to the reconstruction (red: outside, blue: inside, grey: unseen)"
+    return render_colored(
+        path,
+        gt,
+        error_colors(vertex["error"], vmax, vertex["views"]),
+        cameras,
+        ("RdBu_r", -100 * vmax / diag, 100 * vmax / diag, "signed error (% of diagonal)"),
+        title or default,
+    )
+
+
+def render_colored(
+    path: str | Path,
+    mesh: trimesh.Trimesh,
+    colors: np.ndarray,
+    cameras: list[Camera],
+    scale: tuple[str, float, float, str],
+    title: str,
+) -> Path:
+    """PNG of ``mesh`` with per-vertex ``colors`` ``(N, 4)`` uint8 (shaded), from the
+    first view, the view a quarter turn on, and from 45° below, with a colour bar
+    ``scale = (colormap, vmin, vmax, label)``."""
     import matplotlib
 
     matplotlib.use("Agg", force=False)
@@ -310,12 +346,11 @@ def render_error(
 
     from tpmvs.evaluate.report import save_figure
 
-    target = 0.5 * (gt.bounds[0] + gt.bounds[1])
+    target = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
     picks = [cameras[0], cameras[len(cameras) // 4], _below_camera(cameras[0], target, -45.0)]
     names = ["view 0", f"view {len(cameras) // 4}", "from below (45°)"]
-    colors = error_colors(vertex["error"], vmax, vertex["views"]).astype(np.float64) / 255
-    ray = _intersector(gt)
-    diag = float(np.linalg.norm(gt.bounds[1] - gt.bounds[0]))
+    rgb_v = np.asarray(colors, np.float64)[:, :3] / 255
+    ray = _intersector(mesh)
     fig, axes = plt.subplots(1, 3, figsize=(12, 4.2))
     for ax, cam, name in zip(axes, picks, names, strict=True):
         H, W = cam.height, cam.width
@@ -324,9 +359,9 @@ def render_error(
         img = np.ones((H * W, 3))
         tri, ri, loc = ray.intersects_id(o, d, multiple_hits=False, return_locations=True)
         if len(ri):
-            bary = trimesh.triangles.points_to_barycentric(gt.triangles[tri], loc)
-            rgb = (colors[gt.faces[tri]][..., :3] * bary[..., None]).sum(1)
-            shade = np.abs((gt.face_normals[tri] * d[ri]).sum(1))[:, None]
+            bary = trimesh.triangles.points_to_barycentric(mesh.triangles[tri], loc)
+            rgb = (rgb_v[mesh.faces[tri]] * bary[..., None]).sum(1)
+            shade = np.abs((mesh.face_normals[tri] * d[ri]).sum(1))[:, None]
             img[ri] = rgb * (0.45 + 0.55 * shade)
         img = img.reshape(H, W, 3)
         ys, xs = np.nonzero(img.min(2) < 1)
@@ -338,12 +373,10 @@ def render_error(
         ax.imshow(np.clip(img, 0, 1))
         ax.set_title(name, fontsize=9)
         ax.axis("off")
-    sm = plt.cm.ScalarMappable(
-        cmap="RdBu_r", norm=plt.Normalize(-100 * vmax / diag, 100 * vmax / diag)
-    )
-    fig.colorbar(sm, ax=axes, fraction=0.025, pad=0.02, label="signed error (% of diagonal)")
-    default = "signed distance to the reconstruction (red: outside, blue: inside, grey: unseen)"
-    fig.suptitle(title or default, fontsize=10)
+    cmap, vmin, vmax, label = scale
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(vmin, vmax))
+    fig.colorbar(sm, ax=axes, fraction=0.025, pad=0.02, label=label)
+    fig.suptitle(title, fontsize=10)
     return save_figure(fig, path)
 
 

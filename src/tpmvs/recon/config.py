@@ -243,6 +243,11 @@ class TrainConfig:
     weighs each step by ``decay`` less than the next (about ``1/(1-decay)`` steps)."""
     normal_maps: bool = True
     """Write the normal map of every view at the end."""
+    confidence_map: bool = True
+    """Write ``confidence.ply``, ``confidence.png`` and ``confidence.json`` at the end:
+    per mesh vertex, the effective views of polarization that hold it and the AoLP
+    residual there (:mod:`tpmvs.recon.confidence`; thermal TSC runs only). Grey in the
+    picture: less than one effective view, where the silhouettes alone placed it."""
     seed: int = 0
     """Random seed (parameters, pixel sampling, Eikonal points)."""
     device: str = "auto"

@@ -54,6 +54,8 @@ class ReconResult:
     history: list[dict[str, float]] = field(default_factory=list)
     rollbacks: int = 0
     train_s: float = 0.0
+    confidence: dict | None = None
+    """``confidence.json``'s summary (:mod:`tpmvs.recon.confidence`), None if not written."""
 
 
 class SurfaceWatch:
@@ -211,6 +213,7 @@ class Run:
         elif cfg.visibility not in ("trace", "depth"):
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
         self.carve, self.carve_report = None, None
+        self.confidence = None  # the confidence map's summary, once written
         for name in (
             "lambda_carve", "lambda_points", "points_until", "points_fade", "carve_ref_points",
             "carve_occluded_deg", "points_deadzone_px", "carve_mask_level", "carve_min_sep_deg",
@@ -479,6 +482,7 @@ def reconstruct(
         train_s=train_s,
         history=history,
         rollbacks=rollbacks,
+        confidence=run.confidence,
     )
 
 
@@ -514,10 +518,36 @@ def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
         clip=clip,
     )
     write_mesh(mesh, out / "mesh.ply")
+    if config.confidence_map:
+        _write_confidence(run, out, mesh)
     if config.normal_maps:
         normals = render_normal_maps(run.field, run.views, config.trace, progress=config.progress)
         write_normal_maps(out / "normals", normals, run.modality)
     return out / "mesh.ply"
+
+
+def _write_confidence(run: Run, out: Path, mesh) -> None:
+    """``confidence.*`` (:mod:`tpmvs.recon.confidence`) of a thermal TSC run's mesh."""
+    aolp = getattr(run.method, "aolp", None)
+    if aolp is None or run.modality.name != "thermal" or len(mesh.faces) == 0:
+        return
+    from tpmvs.recon.confidence import vertex_confidence, write_confidence
+
+    weights = getattr(run.method, "weights", None)
+    if weights is None and run.modality.stokes is not None:
+        from tpmvs.recon.methods import reliability_maps
+
+        weights = reliability_maps(run.modality, run.views, run.cfg.reliability_noise)
+    conf = vertex_confidence(
+        mesh,
+        run.modality.cameras,
+        np.asarray(run.modality.masks, bool),
+        aolp.detach().cpu().numpy(),
+        None if weights is None else weights.detach().cpu().numpy(),
+    )
+    summary = write_confidence(out, mesh, conf, run.modality.cameras)
+    atomic_write_bytes(out / "confidence.json", json.dumps(summary, indent=2).encode())
+    run.confidence = summary
 
 
 def _tensorboard(out: Path):
