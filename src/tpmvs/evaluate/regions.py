@@ -328,6 +328,16 @@ def render_error(
     )
 
 
+def _finer(cam: Camera, k: int) -> Camera:
+    """The same view with ``k``× the pixels (pixel centres at integers, SPEC §1)."""
+    if k == 1:
+        return cam
+    K = cam.K.copy()
+    K[:2, :2] *= k
+    K[:2, 2] = k * (K[:2, 2] + 0.5) - 0.5
+    return Camera(K=K, R=cam.R, t=cam.t, width=cam.width * k, height=cam.height * k)
+
+
 def render_colored(
     path: str | Path,
     mesh: trimesh.Trimesh,
@@ -348,6 +358,7 @@ def render_colored(
 
     target = 0.5 * (mesh.bounds[0] + mesh.bounds[1])
     picks = [cameras[0], cameras[len(cameras) // 4], _below_camera(cameras[0], target, -45.0)]
+    picks = [_finer(c, max(1, round(480 / c.height))) for c in picks]  # about 480 rows
     names = ["view 0", f"view {len(cameras) // 4}", "from below (45°)"]
     rgb_v = np.asarray(colors, np.float64)[:, :3] / 255
     ray = _intersector(mesh)
