@@ -111,6 +111,10 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"thermography: mean |T error| {c['mae_K']:.2f} K ({n['mae_K']:.2f} K for a 2D "
               f"camera's constant emissivity; {c['silhouette_mae_K']:.2f} K vs "
               f"{n['silhouette_mae_K']:.2f} K at theta > 60 deg)")  # fmt: skip
+    if result.confidence is not None:
+        c = result.confidence
+        print(f"confidence: {100 * c['weak_share']:.1f} % of the surface rests on less than one "
+              f"effective view of polarization (grey in {run_dir / 'confidence.png'})")  # fmt: skip
     print(f"mesh: {run_dir / 'mesh.ply'}\nreport: {report}")
     return 0
 
