@@ -246,8 +246,9 @@ class TrainConfig:
     confidence_map: bool = True
     """Write ``confidence.ply``, ``confidence.png`` and ``confidence.json`` at the end:
     per mesh vertex, the effective views of polarization that hold it and the AoLP
-    residual there (:mod:`tpmvs.recon.confidence`; thermal TSC runs only). Grey in the
-    picture: less than one effective view, where the silhouettes alone placed it."""
+    residual there (:mod:`tpmvs.recon.confidence`; ``method="tpmvs"`` on thermal images
+    only; without the image noise, no reliability weights). Grey in the picture: less
+    than one effective view, where the silhouettes alone placed it."""
     seed: int = 0
     """Random seed (parameters, pixel sampling, Eikonal points)."""
     device: str = "auto"

@@ -529,7 +529,8 @@ def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
 def _write_confidence(run: Run, out: Path, mesh) -> None:
     """``confidence.*`` (:mod:`tpmvs.recon.confidence`) of a thermal TSC run's mesh."""
     aolp = getattr(run.method, "aolp", None)
-    if aolp is None or run.modality.name != "thermal" or len(mesh.faces) == 0:
+    thermal_tsc = run.cfg.method == "tpmvs" and run.modality.name == "thermal"
+    if aolp is None or not thermal_tsc or len(mesh.faces) == 0:
         return
     from tpmvs.recon.confidence import vertex_confidence, write_confidence
 
@@ -537,7 +538,10 @@ def _write_confidence(run: Run, out: Path, mesh) -> None:
     if weights is None and run.modality.stokes is not None:
         from tpmvs.recon.methods import reliability_maps
 
-        weights = reliability_maps(run.modality, run.views, run.cfg.reliability_noise)
+        try:  # needs the image noise: images at 4+ angles, or reliability_noise
+            weights = reliability_maps(run.modality, run.views, run.cfg.reliability_noise)
+        except InputError:
+            weights = None  # every view that sees a vertex counts in full (sin²θ)
     conf = vertex_confidence(
         mesh,
         run.modality.cameras,
