@@ -10,7 +10,8 @@ distance of each mesh vertex to the ground truth after the run's ICP alignment
 - the mean error on grey + yellow against the rest, and their share of all error;
 - the share of the area more than 2 px off that is grey or yellow;
 - on supported vertices, the mean error where the residual is over 15° against the
-  rest (does the residual alone find error?).
+  rest (does the residual alone find error?), where that is a tenth of a percent of
+  the surface or more.
 
 Example (the table of ``benchmarks/results/suite.md``, fourteenth session)::
 
@@ -74,7 +75,7 @@ def object_stats(run_obj: Path, scene_dir: Path, figures: Path | None = None) ->
         "error_share_flagged": float((a * err)[flag].sum() / (a * err).sum()),
         "bad_share": float(a[bad].sum()),
         "bad_flagged": float(a[flag & bad].sum() / a[bad].sum()) if a[bad].sum() > 0 else None,
-        "residual_ratio": mean(off) / mean(~flag) if a[off].sum() > 0 else None,
+        "residual_ratio": mean(off) / mean(~flag) if a[off].sum() >= 1e-3 else None,
         "confidence_s": seconds,
         "vertices": len(mesh.vertices),
     }
