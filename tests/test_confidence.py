@@ -108,3 +108,17 @@ def test_reconstruct_writes_the_confidence_map(scene, tmp_path):
 
     off = reconstruct(scene, tmp_path / "off", cfg.replace(confidence_map=False))
     assert off.confidence is None and not (tmp_path / "off" / "confidence.ply").exists()
+
+
+def test_the_report_shows_the_map_when_the_run_has_one(tmp_path):
+    from tpmvs.evaluate.summary import _confidence_section
+
+    run = tmp_path / "run"
+    run.mkdir()
+    assert _confidence_section(run, tmp_path) == ""
+    (run / "confidence.png").write_bytes(b"\x89PNG")
+    (run / "confidence.json").write_text('{"weak_share": 0.09, "residual_over_15deg_share": 0.031}')
+    html = _confidence_section(run, tmp_path)
+    assert "9.0 %" in html and "3.1 %" in html and 'src="run/confidence.png"' in html
+    (run / "confidence.json").write_text("{not json")
+    assert _confidence_section(run, tmp_path) == ""

@@ -157,6 +157,7 @@ th{{text-align:left;padding-right:2em}} img{{max-width:100%}}</style></head>
 <a href="{rel}/metrics.json">metrics.json</a>, <a href="{rel}/config.json">config.json</a>,
 <a href="{rel}/normals/compare.png">normals/compare.png</a>, error maps in
 <code>{html.escape(rel)}/eval/</code>.</p>
+{_confidence_section(run_dir, out_dir)}
 {_thermography_section(thermography, out_dir)}
 <details><summary>metrics.json</summary><pre>{
         html.escape(json.dumps(metrics, indent=1, default=str)[:20000])
@@ -164,6 +165,25 @@ th{{text-align:left;padding-right:2em}} img{{max-width:100%}}</style></head>
 </body></html>
 """
     return atomic_write_text(out_dir / "report.html", page)
+
+
+def _confidence_section(run_dir: Path, out_dir: Path) -> str:
+    """HTML of the run's confidence map (``tpmvs.recon.confidence``; "" without one)."""
+    png, js = run_dir / "confidence.png", run_dir / "confidence.json"
+    if not (png.exists() and js.exists()):
+        return ""
+    try:
+        c = json.loads(js.read_text())
+        weak, off = 100 * float(c["weak_share"]), 100 * float(c["residual_over_15deg_share"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return ""
+    rel = html.escape(os.path.relpath(png, out_dir))
+    return f"""<h2>Where the data hold the surface</h2>
+<p>{weak:.1f} % of the surface rests on less than one effective view of polarization
+(grey), {off:.1f} % disagrees with the measured AoLP by more than 15° (yellow); the rest
+is shaped by the data. No ground truth is needed for this map
+(<code>confidence.ply</code> holds it per vertex).</p>
+<p><img src="{rel}" alt="confidence map"></p>"""
 
 
 def _thermography_section(th: dict[str, Any] | None, out_dir: Path) -> str:
