@@ -56,16 +56,9 @@ def _intersector(mesh: trimesh.Trimesh) -> Any:
         return RayMeshIntersector(mesh)
 
 
-def views_seeing(
-    points: np.ndarray,
-    normals: np.ndarray,
-    mesh: trimesh.Trimesh,
-    cameras: list[Camera],
-    tol: float | None = None,
-    intersector: Any = None,
-) -> np.ndarray:
+def views_seeing(points, normals, mesh, cameras, tol=None, intersector=None) -> np.ndarray:
     """``(N,)`` number of ``cameras`` that see each surface point of ``mesh``
-    (:func:`visibility_matrix` summed over the views)."""
+    (:func:`visibility_matrix`, whose arguments it takes, summed over the views)."""
     return visibility_matrix(points, normals, mesh, cameras, tol, intersector).sum(1)
 
 
