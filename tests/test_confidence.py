@@ -108,6 +108,9 @@ def test_reconstruct_writes_the_confidence_map(scene, tmp_path):
 
     off = reconstruct(scene, tmp_path / "off", cfg.replace(confidence_map=False))
     assert off.confidence is None and not (tmp_path / "off" / "confidence.ply").exists()
+    # meshed again without the map: the first mesh's map does not stay behind
+    again = reconstruct(scene, tmp_path, cfg.replace(confidence_map=False), resume=True)
+    assert again.confidence is None and not (tmp_path / "confidence.json").exists()
 
 
 def test_the_report_shows_the_map_when_the_run_has_one(tmp_path):

@@ -518,6 +518,8 @@ def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
         clip=clip,
     )
     write_mesh(mesh, out / "mesh.ply")
+    for name in ("confidence.ply", "confidence.png", "confidence.json"):
+        (out / name).unlink(missing_ok=True)  # an earlier mesh's map would mislead
     if config.confidence_map:
         _write_confidence(run, out, mesh)
     if config.normal_maps:
