@@ -88,8 +88,9 @@ class TrainConfig:
     ``points_until`` (0: it stops at once)."""
     points_floor: float = 0.0
     """Share of ``lambda_points`` that stays on after ``points_until`` (0: the pull
-    stops). A weak pull to the end keeps a concavity's surface on the points while the
-    TSC term smooths the normals."""
+    stops). Not in ``fast``: 0.1 kept grooved's grooves (0.88×) and made spot 1.72×
+    worse; the points' scatter and the few wrong ones between its legs pull the surface
+    (``benchmarks/results/suite.md``, fourteenth session)."""
     points_deadzone_px: float = 0.0
     """Fused points within this many pixels of the surface do not pull it (the pull is
     on the distance beyond). 0: every point pulls. Kept to the end of training
@@ -137,7 +138,8 @@ class TrainConfig:
     carve_hull_px: float = 0.0
     """The sweep's fusion drops a point more than this many pixels outside a view's mask
     (``SweepConfig.hull_px``): off the surface by at least that much, whatever its views
-    agreed on. 0: off."""
+    agreed on. 0: off. Not in ``fast``: 1.5 drops 2–15 % of the points, and the suite
+    moved by 0.986× (geometric mean; spot 1.08×), inside the seed spread."""
     lambda_dolp: float = 0.0
     """Weight of the zenith term: in every view that sees a surface point, the DoLP of
     the emission alone (``|s12| / |s0 − B_env|``, the room read off the background,
@@ -237,7 +239,8 @@ class TrainConfig:
     steps after this share of them (Polyak–Ruppert averaging,
     :mod:`tpmvs.recon.averaging`), not the last step's field. None: the last step's.
     The checkpoint keeps both, so ``--resume`` goes on averaging and a finished run can
-    be meshed either way."""
+    be meshed either way. Not in ``fast``, whose learning rate falls to a tenth: the mean
+    of its last 25 % of steps gave spot 1.00× and grooved 0.97× (the same training)."""
     average_decay: float = 0.0
     """With ``average_from``: 0 for the plain mean; in (0, 1) for a moving average that
     weighs each step by ``decay`` less than the next (about ``1/(1-decay)`` steps)."""

@@ -221,6 +221,8 @@ class Run:
         ):  # fmt: skip
             if not getattr(cfg, name) >= 0:
                 raise InputError(name, f"must be >= 0, got {getattr(cfg, name)!r}")
+        if not cfg.points_floor <= 1:
+            raise InputError("points_floor", f"must be a share in [0, 1], got {cfg.points_floor!r}")
         if not cfg.carve_mask_level < 1:
             raise InputError("carve_mask_level", f"must be in [0, 1), got {cfg.carve_mask_level!r}")
         hull_px = cfg.mesh_hull_px
