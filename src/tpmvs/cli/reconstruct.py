@@ -13,8 +13,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description=(
             "Fit a neural SDF to the AoLP images and masks of a scene (the paper's "
             "TSC + silhouette + Eikonal losses, or a baseline) and write "
-            "OUT/mesh.ply (world units), OUT/config.json, OUT/checkpoints/ and "
-            "OUT/normals/ (normal map of every view and a comparison with the input AoLP)."
+            "OUT/mesh.ply (world units), OUT/config.json, OUT/checkpoints/, "
+            "OUT/normals/ (normal map of every view and a comparison with the input AoLP) "
+            "and OUT/confidence.png/.ply (where the polarization data hold the surface: "
+            "grey where less than one view's worth of AoLP does, yellow where the AoLP "
+            "disagrees with it; no ground truth needed)."
         ),
     )
     p.add_argument("scene", type=Path, metavar="SCENE", help="scene folder (tpmvs-scene/1)")
