@@ -106,7 +106,10 @@ def write_confidence(
     out_dir: Path, mesh: trimesh.Trimesh, conf: dict[str, np.ndarray], cameras: list[Camera]
 ) -> dict[str, float]:
     """Write ``confidence.ply`` and ``confidence.png`` into ``out_dir``; returns the
-    summary that ``config.json`` and the command line report (area shares)."""
+    summary that ``confidence.json`` and the command line report: the area shares
+    ``weak_share`` (support below one) and ``residual_over_15deg_share`` (supported,
+    residual above 15°), and the median residual. In the PLY, ``residual_deg`` is −1
+    where no view supports the vertex."""
     from tpmvs._atomic import atomic_write_bytes
     from tpmvs.evaluate.regions import render_colored
 
