@@ -157,3 +157,15 @@ def test_bad_average_options_are_named(tmp_path, key, value):
     opts = {"average_from": 0.5, key: value}
     with pytest.raises(InputError, match=key):
         reconstruct(scene, tmp_path, _tiny(**opts))
+
+
+def test_a_finished_run_without_an_average_is_meshed_as_it_was_with_a_warning(tmp_path, capsys):
+    scene = sphere_scene(n_views=4, width=40, height=32, normalized_radius=0.5)
+    torch.manual_seed(0)
+    plain = reconstruct(scene, tmp_path, _tiny())
+    last = {k: v.clone() for k, v in plain.field.state_dict().items()}
+    capsys.readouterr()
+    again = reconstruct(scene, tmp_path, _tiny(average_from=0.5), resume=True)
+    assert "no step was averaged" in capsys.readouterr().err
+    for name, v in again.field.state_dict().items():
+        torch.testing.assert_close(v, last[name])

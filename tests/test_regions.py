@@ -104,3 +104,20 @@ def test_curvature_merges_vertices_split_at_seams():
     )
     k = vertex_curvature(split)  # one vertex per face corner, as in an OBJ with UV seams
     np.testing.assert_allclose(k, vertex_curvature(sphere)[sphere.faces.reshape(-1)], rtol=1e-9)
+
+
+def test_a_finer_render_camera_keeps_the_pixel_centre_convention():
+    """``_finer(cam, k)``: a world point at pixel ``u`` lands at ``k (u + ½) − ½``
+    (pixel centres at integers, SPEC §1), and the image is ``k`` times larger."""
+    from tpmvs.evaluate.regions import _finer
+    from tpmvs.geometry import project
+
+    K = np.array([[300.0, 0, 159.5], [0, 300.0, 127.5], [0, 0, 1]])
+    cam = turntable_cameras(1, 0.5, 20.0, K, 320, 256)[0]
+    x = np.array([[0.01, -0.02, 0.015], [0.0, 0.0, 0.0]])
+    for k in (1, 2, 3):
+        fine = _finer(cam, k)
+        assert (fine.width, fine.height) == (320 * k, 256 * k)
+        uv, _ = project(x, cam.K, cam.R, cam.t)
+        uv_k, _ = project(x, fine.K, fine.R, fine.t)
+        np.testing.assert_allclose(uv_k, k * (uv + 0.5) - 0.5, atol=1e-9)
