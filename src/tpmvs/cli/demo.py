@@ -112,9 +112,9 @@ def _demo(args: argparse.Namespace) -> int:
               f"camera's constant emissivity; {c['silhouette_mae_K']:.2f} K vs "
               f"{n['silhouette_mae_K']:.2f} K at theta > 60 deg)")  # fmt: skip
     if result.confidence is not None:
-        c = result.confidence
-        print(f"confidence: {100 * c['weak_share']:.1f} % of the surface rests on less than one "
-              f"effective view of polarization (grey in {run_dir / 'confidence.png'})")  # fmt: skip
+        from tpmvs.recon.confidence import summary_line
+
+        print(summary_line(result.confidence, run_dir / "confidence.png"))
     print(f"mesh: {run_dir / 'mesh.ply'}\nreport: {report}")
     return 0
 

@@ -97,11 +97,8 @@ def run(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene, modalities=(cfg.modality,))
     result = reconstruct(scene, args.out, cfg, resume=args.resume)
     print(f"wrote {result.mesh_path} ({result.steps} steps, {result.wall_s:.0f} s)")
-    c = result.confidence
-    if c is not None:
-        print(
-            f"confidence: {100 * c['weak_share']:.1f} % of the surface rests on less than one "
-            f"effective view of polarization, {100 * c['residual_over_15deg_share']:.1f} % "
-            f"disagrees with the AoLP by more than 15° ({Path(args.out) / 'confidence.png'})"
-        )
+    if result.confidence is not None:
+        from tpmvs.recon.confidence import summary_line
+
+        print(summary_line(result.confidence, Path(args.out) / "confidence.png"))
     return 0

@@ -172,10 +172,13 @@ def _confidence_section(run_dir: Path, out_dir: Path) -> str:
     png, js = run_dir / "confidence.png", run_dir / "confidence.json"
     if not (png.exists() and js.exists()):
         return ""
-    try:
-        c = json.loads(js.read_text())
+    from tpmvs._safe_json import read_json
+    from tpmvs.errors import SceneError
+
+    try:  # a run folder may come from someone else: bounded, plain JSON only
+        c = read_json(js)
         weak, off = 100 * float(c["weak_share"]), 100 * float(c["residual_over_15deg_share"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (SceneError, KeyError, TypeError, ValueError):
         return ""
     rel = html.escape(os.path.relpath(png, out_dir))
     return f"""<h2>Where the data hold the surface</h2>

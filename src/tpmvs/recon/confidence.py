@@ -26,7 +26,7 @@ import trimesh
 
 from tpmvs.geometry import Camera, normal_azimuth
 
-__all__ = ["confidence_colors", "vertex_confidence", "write_confidence"]
+__all__ = ["confidence_colors", "summary_line", "vertex_confidence", "write_confidence"]
 
 RESIDUAL_MAX_DEG = 30.0
 """Top of the residual's colour scale."""
@@ -140,6 +140,16 @@ def write_confidence(
         if np.isfinite(conf["residual_deg"]).any()
         else float("nan"),
     }
+
+
+def summary_line(summary: dict, picture: Path | str) -> str:
+    """The one line ``tpmvs reconstruct`` and ``tpmvs demo`` print about the map."""
+    return (
+        f"confidence: {100 * summary['weak_share']:.1f} % of the surface rests on less than "
+        f"one effective view of polarization (grey), "
+        f"{100 * summary['residual_over_15deg_share']:.1f} % disagrees with the AoLP by more "
+        f"than 15° (yellow): {picture}"
+    )
 
 
 def _vertex_area(mesh: trimesh.Trimesh) -> np.ndarray:

@@ -493,21 +493,14 @@ def _in_free_space(views, x, vid, keep, zmap, cfg, f) -> torch.Tensor:
 
 def outside_hull(views: ViewSet, x: torch.Tensor, margin_px: float) -> torch.Tensor:
     """``(N,)`` bool: points of ``x`` (normalised) that project more than ``margin_px``
-    pixels outside the mask of at least one view they fall in (the mask's signed
-    distance, :func:`tpmvs.recon.hull.mask_signed_distance`, read bilinearly)."""
-    from tpmvs.recon.hull import signed_distance_maps
+    pixels outside the mask of at least one view they fall in, or lie outside the unit
+    sphere: where the visual hull grown by ``margin_px``
+    (:func:`tpmvs.recon.hull.hull_sdf`) is positive."""
+    from tpmvs.recon.hull import hull_sdf
 
-    out = torch.zeros(len(x), dtype=torch.bool, device=x.device)
     if len(x) == 0:
-        return out
-    maps = signed_distance_maps(views)
-    for i in range(0, len(x), 8192):  # (points, views) at a time
-        uv, depth = views.project(x[i : i + 8192])
-        inside = (uv[..., 0] >= 0) & (uv[..., 0] <= views.width - 1)
-        inside &= (uv[..., 1] >= 0) & (uv[..., 1] <= views.height - 1) & (depth > 0)
-        d = views.bilinear(maps, uv)[..., 0]
-        out[i : i + 8192] = (inside & (d > margin_px)).any(dim=1)
-    return out
+        return torch.zeros(0, dtype=torch.bool, device=x.device)
+    return hull_sdf(x, views, margin_px) > 0
 
 
 def _behind_others(views, x, vid, keep, cfg, f) -> torch.Tensor:

@@ -20,6 +20,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from tpmvs._atomic import atomic_write_json
 from tpmvs._lock import locks_folder
 from tpmvs._provenance import environment
 from tpmvs.data.types import Scene
@@ -554,7 +555,7 @@ def _write_confidence(run: Run, out: Path, mesh) -> None:
         None if weights is None else weights.detach().cpu().numpy(),
     )
     summary = write_confidence(out, mesh, conf, run.modality.cameras)
-    atomic_write_bytes(out / "confidence.json", json.dumps(summary, indent=2).encode())
+    atomic_write_json(out / "confidence.json", summary)  # a NaN median is written as null
     run.confidence = summary
 
 
