@@ -55,6 +55,11 @@ class TrainConfig:
     on either side (thin parts, gaps, silhouettes); taken out of the uniform share."""
     edge_px: int = 2
     """Half-width of the boundary band of ``edge_fraction``, pixels."""
+    residual_fraction: float = 0.0
+    """Share of each batch drawn in proportion to the current field's TSC residual at each
+    pixel (a lost part scores the most), rescored at every depth-map refresh
+    (``tpmvs.recon.focus``); taken out of the uniform share. Needs
+    ``visibility="depth"``; method ``tpmvs`` only (others sample as without it). 0: off."""
     lr: float = 1e-3
     """Adam learning rate."""
     lr_warmup_steps: int = 0

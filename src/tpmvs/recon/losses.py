@@ -113,14 +113,23 @@ def weighted_view_mean(
         Scalar; points with zero total weight are left out, and the result is 0
         (still attached to ``e``) when none remains.
     """
+    means, keep = point_view_means(e, vis, weights)
+    if not bool(keep.any()):
+        return e.sum() * 0.0
+    return means[keep].mean()
+
+
+def point_view_means(
+    e: torch.Tensor, vis: torch.Tensor, weights: torch.Tensor | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per point ``Σᵢ Φᵢwᵢeᵢ / Σᵢ Φᵢwᵢ`` (``(P,)``, 0 where the total weight is 0) and
+    ``(P,)`` bool: the total weight is positive."""
     w = vis.to(e.dtype)
     if weights is not None:
         w = w * weights.to(e.dtype)
     total = w.sum(1)
     keep = total > 0
-    if not bool(keep.any()):
-        return e.sum() * 0.0
-    return ((w * e).sum(1)[keep] / total[keep]).mean()
+    return (w * e).sum(1) / torch.where(keep, total, torch.ones_like(total)), keep
 
 
 def silhouette_loss(

@@ -34,7 +34,7 @@ import torch
 from torch import nn
 
 from tpmvs.errors import InputError
-from tpmvs.recon.losses import dolp_loss, projected_tangents, tsc_loss
+from tpmvs.recon.losses import dolp_loss, point_view_means, projected_tangents, tsc_loss
 from tpmvs.render.views import ViewSet
 
 
@@ -258,6 +258,18 @@ class TSCMethod(Method):
         if self.dolp is not None:
             out["dolp"] = self.lambda_dolp * self._dolp_term(surface, batch)
         return out
+
+    @torch.no_grad()
+    def point_residuals(self, normals: torch.Tensor, projection, vis: torch.Tensor) -> torch.Tensor:
+        """``(M,)`` the TSC residual ``Σᵢ Φᵢwᵢ(nᵀtᵢ)² / Σᵢ Φᵢwᵢ`` of each point, with this
+        data term's AoLP and weights (0 where no view sees it); what
+        ``residual_fraction`` samples by (:mod:`tpmvs.recon.focus`)."""
+        surf = Surface(*(None,) * 7, projection=projection)
+        phi = self.observed_aolp(surf)
+        w = None if self.weights is None else self.views.lookup(self.weights, projection.flat)
+        t = projected_tangents(phi, self.views.R)
+        e = torch.einsum("pc,pvc->pv", normals, t.to(normals.dtype)) ** 2
+        return point_view_means(e, vis, w)[0]
 
     def _dolp_term(self, surface: Surface, batch: PixelBatch | None = None) -> torch.Tensor:
         """The zenith term (unweighted) at the batch's surface points; ``dolp_views``

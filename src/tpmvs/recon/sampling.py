@@ -41,6 +41,7 @@ class PixelSampler:
             self.domain = (domain.detach().cpu().reshape(-1) | m.reshape(-1)).nonzero().squeeze(1)
         self.gen = torch.Generator().manual_seed(int(seed))
         self.edges, self.edge_fraction = None, 0.0
+        self.focus, self.focus_cdf, self.focus_fraction = None, None, 0.0
 
     def set_edges(self, edges: torch.Tensor, fraction: float) -> None:
         """Draw ``fraction`` of each batch from the ``(V, H, W)`` bool pixels ``edges``
@@ -51,11 +52,29 @@ class PixelSampler:
         flat = edges.detach().cpu().reshape(-1).nonzero().squeeze(1)
         self.edges, self.edge_fraction = (flat, float(fraction)) if flat.numel() else (None, 0.0)
 
+    def set_focus(self, weights: torch.Tensor, fraction: float) -> None:
+        """Draw ``fraction`` of each batch with probability proportional to the ``(V, H, W)``
+        non-negative ``weights`` (e.g. :func:`tpmvs.recon.focus.residual_map`), out of the
+        uniform share; all-zero weights draw those pixels uniformly instead."""
+        share = (self.fraction if self.mode == "mask" else 0.0) + self.edge_fraction
+        if not 0 <= fraction <= 1 - share:
+            raise InputError("residual_fraction", f"must lie in [0, {1 - share:g}], got {fraction}")
+        w = weights.detach().cpu().to(torch.float64).reshape(-1)
+        if w.numel() != self.n_views * self.n_pix or not bool(torch.isfinite(w).all()):
+            raise InputError("residual_fraction", "the weights must be finite, one per pixel")
+        flat = (w > 0).nonzero().squeeze(1)
+        self.focus_fraction = float(fraction)
+        if not flat.numel():
+            self.focus, self.focus_cdf = None, None
+            return
+        self.focus, self.focus_cdf = flat, torch.cumsum(w[flat], 0)
+
     def sample(self, n: int) -> tuple[torch.Tensor, torch.Tensor]:
         """``n`` samples: ``(view_ids (n,), flat (n,))`` long CPU tensors."""
         n_in = round(n * self.fraction) if self.mode == "mask" else 0
         n_edge = round(n * self.edge_fraction) if self.edges is not None else 0
-        n_uni = n - n_in - n_edge
+        n_focus = round(n * self.focus_fraction) if self.focus is not None else 0
+        n_uni = n - n_in - n_edge - n_focus
         if self.domain is None:
             g = torch.randint(0, self.n_views * self.n_pix, (n_uni,), generator=self.gen)
         else:
@@ -66,6 +85,11 @@ class PixelSampler:
         if n_edge:
             pick = torch.randint(0, self.edges.numel(), (n_edge,), generator=self.gen)
             g = torch.cat([g, self.edges[pick]])
+        if n_focus:
+            u = torch.rand(n_focus, generator=self.gen, dtype=torch.float64) * self.focus_cdf[-1]
+            pick = torch.searchsorted(self.focus_cdf, u, right=True)
+            pick = pick.clamp_max(self.focus.numel() - 1)
+            g = torch.cat([g, self.focus[pick]])
         return g // self.n_pix, g % self.n_pix
 
     def steps_per_pass(self, batch: int) -> int:

@@ -213,6 +213,18 @@ class Run:
             )
         elif cfg.visibility not in ("trace", "depth"):
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
+        self.focus = cfg.residual_fraction > 0 and hasattr(self.method, "point_residuals")
+        if not 0 <= cfg.residual_fraction < 1:
+            raise InputError(
+                "residual_fraction", f"must be a share in [0, 1), got {cfg.residual_fraction!r}"
+            )
+        if cfg.residual_fraction > 0 and cfg.visibility != "depth":
+            raise InputError(
+                "residual_fraction", "rescores pixels at the depth-map refreshes: "
+                "it needs visibility='depth'"
+            )  # fmt: skip
+        if self.focus:  # the shares add up (checked before any training)
+            self.sampler.set_focus(torch.zeros(self.views.masks.shape), cfg.residual_fraction)
         self.carve, self.carve_report = None, None
         self.confidence = None  # the confidence map's summary, once written
         for name in (
@@ -322,7 +334,14 @@ class Run:
         if hasattr(self.method, "set_progress"):  # phase=latent starts part-way
             self.method.set_progress(self.step / max(self.total_steps, 1))
         if self.depth_vis is not None:
-            self.depth_vis.maybe_refresh(self.field, self.step)
+            if self.depth_vis.maybe_refresh(self.field, self.step) and self.focus:
+                from tpmvs.recon.focus import residual_map
+
+                maps, factor = self.depth_vis.maps, self.cfg.depth_factor
+                score = residual_map(
+                    self.field, self.method, self.views, maps, factor, self.cfg.trace
+                )
+                self.sampler.set_focus(score, self.cfg.residual_fraction)
         self.optim.zero_grad(set_to_none=True)
         total, logs, _ = training_losses(
             self.field,
