@@ -70,10 +70,14 @@ def source(name: str, meshes: Path) -> tuple[str | None, str]:
     return name, ""
 
 
-def capture_tag(views: int, elevations: list[float], size: tuple[int, int] = (320, 256)) -> str:
-    """The cache folder's capture part: ``v24_e20``, ``v24_e20_-10``, ``v24_e20_640x512``."""
+def capture_tag(
+    views: int, elevations: list[float], size: tuple[int, int] = (320, 256), subpixels: int = 1
+) -> str:
+    """The cache folder's capture part: ``v24_e20``, ``v24_e20_-10``, ``v24_e20_640x512``,
+    ``v24_e20_ss3`` (3×3 rays per pixel)."""
     tag = f"v{views}_e" + "_".join(f"{e:g}" for e in elevations)
-    return tag if tuple(size) == (320, 256) else tag + f"_{size[0]}x{size[1]}"
+    tag = tag if tuple(size) == (320, 256) else tag + f"_{size[0]}x{size[1]}"
+    return tag if subpixels == 1 else tag + f"_ss{subpixels}"
 
 
 def scene_for(
@@ -84,16 +88,18 @@ def scene_for(
     elevations: list[float],
     max_edge_px: float | None = 2.0,
     size: tuple[int, int] = (320, 256),
+    subpixels: int = 1,
 ) -> Path:
     """The cached scene folder of ``name`` (simulated on first use); ``max_edge_px``
     goes to ``load_object`` (None: the mesh as it is, cached apart as ``__raw``);
     ``size``: the sensor's width and height in pixels, with the default lens (the
-    object fills the same share of a larger frame, so it spans more pixels)."""
+    object fills the same share of a larger frame, so it spans more pixels);
+    ``subpixels``: ``SimConfig.subpixels`` (rays per pixel side)."""
     from tpmvs.simulate import SimConfig, load_object, simulate_scene
     from tpmvs.simulate.config import Sensor
 
     raw = "__raw" if max_edge_px is None else ""
-    folder = cache / f"{name}__{capture_tag(views, elevations, size)}{raw}"
+    folder = cache / f"{name}__{capture_tag(views, elevations, size, subpixels)}{raw}"
     if (folder / "scene.json").is_file():
         return folder
     config = SimConfig(
@@ -101,6 +107,7 @@ def scene_for(
         n_views=views,
         elevation_deg=elevations[0],
         elevations_deg=tuple(elevations) if len(elevations) > 1 else None,
+        subpixels=int(subpixels),
     )
     if max_edge_px is not None:  # load_object counts pixels of the 320-wide default camera
         max_edge_px = max_edge_px * 320 / int(size[0])
@@ -344,6 +351,11 @@ def main(argv: list[str] | None = None) -> int:
         "of the frame, so 640 512 doubles its size in pixels",
     )  # fmt: skip
     ap.add_argument(
+        "--subpixels", type=int, default=1,
+        help="rays per pixel side of the simulated thermal views (default: 1): 3 gives "
+        "silhouette pixels that mix object and room, as a real lens's blur does",
+    )  # fmt: skip
+    ap.add_argument(
         "--raw-meshes", action="store_true",
         help="simulate mesh files as they are (no smoothing of coarse meshes; "
         "tpmvs.simulate.load_object's max_edge_px=None)",
@@ -384,7 +396,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         scene_dir = scene_for(
             name, src, cache, args.views, args.elevations,
-            None if args.raw_meshes else 2.0, tuple(args.size),
+            None if args.raw_meshes else 2.0, tuple(args.size), args.subpixels,
         )  # fmt: skip
         if args.eval_only:
             if row_path.is_file():

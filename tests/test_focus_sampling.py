@@ -51,24 +51,27 @@ def test_focus_share_is_drawn_in_proportion_to_the_weights():
     assert got.sum() == 1.0  # nothing drawn where the weight is 0
 
 
-def test_focus_comes_out_of_the_uniform_share_and_zero_weights_draw_uniformly():
+def test_focus_comes_out_of_the_in_mask_share_and_zero_weights_give_it_back():
     masks = torch.zeros(1, 20, 20, dtype=torch.bool)
     masks[0, 5:15, 5:15] = True
     w = torch.zeros(1, 20, 20)
-    w[0, 0, 0] = 1.0  # a pixel outside the mask
+    w[0, 0, 0] = 1.0  # a pixel outside the mask, to tell the shares apart
     s = PixelSampler(masks, "mask", 0.5, seed=1)
-    s.set_focus(w, 0.25)
+    s.set_focus(w, 0.2)
     v, f = s.sample(4000)
-    inside = masks.reshape(-1)[f]
-    # half from the mask, a quarter on pixel 0, a quarter uniform (a quarter of it inside)
-    assert inside.float().mean() == pytest.approx(0.5 + 0.25 * 0.25, abs=0.03)
-    assert (f == 0).float().mean() == pytest.approx(0.25 + 0.25 / 400, abs=0.02)
-    s.set_focus(torch.zeros(1, 20, 20), 0.25)  # nothing to focus on: all uniform again
+    inside = masks.reshape(-1)[f].float().mean()
+    # 0.3 from the mask, 0.2 on pixel 0, half uniform (a quarter of the image is mask)
+    assert inside == pytest.approx(0.3 + 0.5 * 0.25, abs=0.03)
+    assert (f == 0).float().mean() == pytest.approx(0.2 + 0.5 / 400, abs=0.02)
+    s.set_focus(torch.zeros(1, 20, 20), 0.2)  # nothing to focus on: the mask's share again
     assert s.focus is None
     f2 = s.sample(4000)[1]
     assert masks.reshape(-1)[f2].float().mean() == pytest.approx(0.5 + 0.5 * 0.25, abs=0.03)
-    with pytest.raises(InputError, match="residual_fraction"):
-        s.set_focus(w, 0.6)  # 0.5 in the mask + 0.6 > 1
+    u = PixelSampler(masks, "uniform", 0.0, seed=1)
+    u.set_focus(w, 0.2)  # uniform mode: out of the uniform share
+    assert (u.sample(4000)[1] == 0).float().mean() == pytest.approx(0.2 + 0.8 / 400, abs=0.02)
+    with pytest.raises(InputError, match="in-mask share"):
+        s.set_focus(w, 0.6)  # more than the 0.5 in the mask
     with pytest.raises(InputError, match="residual_fraction"):
         s.set_focus(torch.full((1, 20, 20), float("nan")), 0.25)
 
@@ -138,7 +141,7 @@ def test_the_trainer_rescores_at_every_depth_refresh_and_checks_the_option(scene
     with pytest.raises(InputError, match=r"residual_fraction.*depth"):
         Run(scene, _tiny(residual_fraction=0.3, visibility="trace"), torch.device("cpu"))
     with pytest.raises(InputError, match="residual_fraction"):
-        Run(scene, _tiny(residual_fraction=0.6), torch.device("cpu"))  # 0.5 in the mask + 0.6
+        Run(scene, _tiny(residual_fraction=0.6), torch.device("cpu"))  # small: 0.5 in the mask
     with pytest.raises(InputError, match="residual_fraction"):
         Run(scene, _tiny(residual_fraction=-0.1), torch.device("cpu"))
 

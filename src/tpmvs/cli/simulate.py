@@ -198,6 +198,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="NETD per frame, K (0: none) (default: %(default)s)",
     )
     g.add_argument(
+        "--subpixels",
+        type=int,
+        default=DEFAULTS.subpixels,
+        help="rays per pixel side: each pixel averages s x s rays, so that silhouette "
+        "pixels mix object and room as a real lens's blur does (default: %(default)s)",
+    )
+    g.add_argument(
         "--average",
         type=int,
         default=1,
@@ -353,6 +360,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         extinction_ratio=args.extinction,
         netd_K=args.netd,
         n_average=args.average,
+        subpixels=args.subpixels,
         counts14=args.counts,
         seed=args.seed,
         visible=args.visible,

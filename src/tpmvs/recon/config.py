@@ -58,8 +58,12 @@ class TrainConfig:
     residual_fraction: float = 0.0
     """Share of each batch drawn in proportion to the current field's TSC residual at each
     pixel (a lost part scores the most), rescored at every depth-map refresh
-    (``tpmvs.recon.focus``); taken out of the uniform share. Needs
+    (``tpmvs.recon.focus``); taken out of the in-mask share (``mask_fraction``), so the
+    background keeps its pixels. Needs
     ``visibility="depth"``; method ``tpmvs`` only (others sample as without it). 0: off."""
+    residual_from: float = 0.0
+    """Share of the steps after which ``residual_fraction`` starts (before it, the
+    in-mask share is drawn uniformly)."""
     lr: float = 1e-3
     """Adam learning rate."""
     lr_warmup_steps: int = 0

@@ -54,11 +54,16 @@ class PixelSampler:
 
     def set_focus(self, weights: torch.Tensor, fraction: float) -> None:
         """Draw ``fraction`` of each batch with probability proportional to the ``(V, H, W)``
-        non-negative ``weights`` (e.g. :func:`tpmvs.recon.focus.residual_map`), out of the
-        uniform share; all-zero weights draw those pixels uniformly instead."""
-        share = (self.fraction if self.mode == "mask" else 0.0) + self.edge_fraction
-        if not 0 <= fraction <= 1 - share:
-            raise InputError("residual_fraction", f"must lie in [0, {1 - share:g}], got {fraction}")
+        non-negative ``weights`` (e.g. :func:`tpmvs.recon.focus.residual_map`, in-mask),
+        out of the in-mask share in mode ``mask`` (the background keeps its share), out
+        of the uniform share otherwise; all-zero weights give those pixels back."""
+        room = self.fraction if self.mode == "mask" else 1 - self.edge_fraction
+        if not 0 <= fraction <= room:
+            where = "in-mask" if self.mode == "mask" else "uniform"
+            raise InputError(
+                "residual_fraction",
+                f"must lie in [0, {room:g}] (the {where} share it comes out of), got {fraction}",
+            )
         w = weights.detach().cpu().to(torch.float64).reshape(-1)
         if w.numel() != self.n_views * self.n_pix or not bool(torch.isfinite(w).all()):
             raise InputError("residual_fraction", "the weights must be finite, one per pixel")
@@ -74,6 +79,8 @@ class PixelSampler:
         n_in = round(n * self.fraction) if self.mode == "mask" else 0
         n_edge = round(n * self.edge_fraction) if self.edges is not None else 0
         n_focus = round(n * self.focus_fraction) if self.focus is not None else 0
+        if self.mode == "mask":
+            n_in -= n_focus
         n_uni = n - n_in - n_edge - n_focus
         if self.domain is None:
             g = torch.randint(0, self.n_views * self.n_pix, (n_uni,), generator=self.gen)

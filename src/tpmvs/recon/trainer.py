@@ -214,10 +214,9 @@ class Run:
         elif cfg.visibility not in ("trace", "depth"):
             raise InputError("visibility", f"use 'trace' or 'depth', got {cfg.visibility!r}")
         self.focus = cfg.residual_fraction > 0 and hasattr(self.method, "point_residuals")
-        if not 0 <= cfg.residual_fraction < 1:
-            raise InputError(
-                "residual_fraction", f"must be a share in [0, 1), got {cfg.residual_fraction!r}"
-            )
+        for name in ("residual_fraction", "residual_from"):
+            if not 0 <= getattr(cfg, name) < 1:
+                raise InputError(name, f"must be a share in [0, 1), got {getattr(cfg, name)!r}")
         if cfg.residual_fraction > 0 and cfg.visibility != "depth":
             raise InputError(
                 "residual_fraction", "rescores pixels at the depth-map refreshes: "
@@ -334,7 +333,8 @@ class Run:
         if hasattr(self.method, "set_progress"):  # phase=latent starts part-way
             self.method.set_progress(self.step / max(self.total_steps, 1))
         if self.depth_vis is not None:
-            if self.depth_vis.maybe_refresh(self.field, self.step) and self.focus:
+            late = self.step >= self.cfg.residual_from * self.total_steps
+            if self.depth_vis.maybe_refresh(self.field, self.step) and self.focus and late:
                 from tpmvs.recon.focus import residual_map
 
                 maps, factor = self.depth_vis.maps, self.cfg.depth_factor

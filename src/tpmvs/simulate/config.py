@@ -192,6 +192,10 @@ class SimConfig:
     """Visible image (width, height); the focal length scales with the width."""
     stereo_baseline_m: float = 0.05
     """Visible camera offset along the thermal camera's +x axis, metres."""
+    subpixels: int = 1
+    """Thermal rays per pixel side: each pixel averages s×s rays' Stokes vectors, so that
+    a silhouette pixel mixes object and room as a real lens's blur of about a pixel does
+    (the mask: pixels at least half covered). 1: one ray through the pixel's centre."""
     thermal_mosaic: bool = False
     """Single-shot camera: a 2x2 micro-polarizer mosaic on the focal plane instead of a
     rotating polarizer (``sensor`` is then the raw array; ``angles_deg`` is not used)."""
@@ -240,6 +244,10 @@ class SimConfig:
                 "needs at least 3 distinct polarizer angles mod 180 degrees",
             ),
             "visible_spp": (self.visible_spp >= 1, "must be at least 1 sample per pixel"),
+            "subpixels": (
+                isinstance(self.subpixels, int) and 1 <= self.subpixels <= 8,
+                "must be an integer from 1 to 8 (rays per pixel side)",
+            ),
         }
         for name, (ok, rule) in checks.items():
             if not ok:

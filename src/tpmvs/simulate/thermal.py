@@ -170,6 +170,11 @@ def render_thermal_view(
 ) -> ThermalView:
     """Render one view of the mesh behind ``caster`` with camera ``cam``.
 
+    With ``config.subpixels`` s > 1 each pixel averages the Stokes vectors of s×s rays
+    on a regular grid inside it: a silhouette pixel then mixes the object and the room
+    as a real lens's blur does. Its mask is set where at least half of its rays hit,
+    and its normal is the mean of its rays' normals.
+
     Args:
         caster: ray caster of the object (world units, metres).
         cam: the thermal camera.
@@ -177,10 +182,44 @@ def render_thermal_view(
         rng: noise generator; None or ``netd_K == 0``: noise-free images.
     """
     h, w = cam.height, cam.width
-    origins, dirs = pixel_rays(pixel_grid(w, h).reshape(-1, 2), cam.K, cam.R, cam.t)
+    uv = pixel_grid(w, h).reshape(-1, 2)
+    s = int(config.subpixels)
+    if s > 1:
+        off = (np.arange(s) + 0.5) / s - 0.5
+        du, dv = np.meshgrid(off, off)
+        uv = (uv[:, None, :] + np.stack([du.ravel(), dv.ravel()], -1)[None]).reshape(-1, 2)
+    stokes, hit, normals = _ray_stokes(caster, cam, config, uv)
+    if s > 1:
+        stokes = stokes.reshape(h * w, s * s, 3).mean(1)
+        covered = hit.reshape(h * w, s * s)
+        hit = covered.mean(1) >= 0.5
+        n = np.where(covered[..., None], normals.reshape(h * w, s * s, 3), 0.0).sum(1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            normals = n / np.linalg.norm(n, axis=1, keepdims=True)
+        normals[~hit] = np.nan
+    images = polarimetry.polarizer_images_from_stokes(
+        stokes, config.angles_rad, extinction_ratio=config.extinction_ratio
+    )
+    images = np.asarray(images, dtype=np.float64)
+    if rng is not None and config.netd_K > 0:
+        images = images + rng.normal(0.0, noise_sigma(config), images.shape)
+    return ThermalView(
+        images=images.reshape(h, w, -1).astype(np.float32),
+        stokes=stokes.reshape(h, w, 3),
+        mask=hit.reshape(h, w),
+        normals=normals.reshape(h, w, 3).astype(np.float32),
+    )
+
+
+def _ray_stokes(
+    caster: MeshCaster, cam: Camera, config: SimConfig, uv: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Noise-free image-frame Stokes ``(N, 3)``, object hit ``(N,)`` and world normals
+    ``(N, 3)`` (NaN off the object) of the rays through the ``(N, 2)`` pixel coords."""
+    origins, dirs = pixel_rays(uv, cam.K, cam.R, cam.t)
     hits = caster.cast(origins, dirs)
     env = physics.band_radiance(config.t_env_K, *config.band_m)
-    stokes = np.zeros((h * w, 3))
+    stokes = np.zeros((len(uv), 3))
     stokes[:, 0] = env
     depth = np.where(hits.hit, np.linalg.norm(hits.points - origins, axis=1), np.inf)
     for src in (s for s in config.hot_sources if s.drawn):
@@ -194,15 +233,4 @@ def render_thermal_view(
         m = hits.hit
         on = Hits(*(getattr(hits, f.name)[m] for f in fields(Hits)))
         stokes[m] = object_stokes(caster, cam, on, dirs[m], config)
-    images = polarimetry.polarizer_images_from_stokes(
-        stokes, config.angles_rad, extinction_ratio=config.extinction_ratio
-    )
-    images = np.asarray(images, dtype=np.float64)
-    if rng is not None and config.netd_K > 0:
-        images = images + rng.normal(0.0, noise_sigma(config), images.shape)
-    return ThermalView(
-        images=images.reshape(h, w, -1).astype(np.float32),
-        stokes=stokes.reshape(h, w, 3),
-        mask=hits.hit.reshape(h, w),
-        normals=hits.normals.reshape(h, w, 3).astype(np.float32),
-    )
+    return stokes, hits.hit, hits.normals
