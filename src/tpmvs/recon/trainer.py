@@ -302,6 +302,14 @@ class Run:
         }
         if self.average is not None:
             st["average"] = self.average.state()
+        if self.depth_vis is not None and self.depth_vis.maps is not None:
+            # the maps of the last refresh, so that a resumed run sees what this one saw
+            maps = self.depth_vis.maps
+            st["depth_maps"] = {
+                "depth": maps.depth, "K": maps.K, "step": self.depth_vis.last_refresh
+            }  # fmt: skip
+        if self.sampler.focus is not None:
+            st["focus"] = {"flat": self.sampler.focus, "cdf": self.sampler.focus_cdf}
         return st
 
     def load(self, st: dict) -> None:
@@ -315,6 +323,18 @@ class Run:
         self.step = int(st["step"])
         if self.average is not None and "average" in st:
             self.average.load(st["average"])
+        if self.depth_vis is not None and "depth_maps" in st:
+            from tpmvs.render.depth_visibility import DepthMaps
+
+            d, f = st["depth_maps"], self.cfg.depth_factor
+            v, h, w = self.views.masks.shape
+            if tuple(d["depth"].shape) == (v, -(-h // f), -(-w // f)):  # else: re-rendered
+                self.depth_vis.maps = DepthMaps(depth=d["depth"], K=d["K"])
+                self.depth_vis.last_refresh = int(d["step"])
+        if self.focus and "focus" in st and self.depth_vis.maps is not None:
+            flat, cdf = st["focus"]["flat"].cpu(), st["focus"]["cdf"].cpu()
+            if flat.numel() == cdf.numel() and int(flat.max()) < self.views.masks.numel():
+                self.sampler.focus, self.sampler.focus_cdf = flat, cdf
         if hasattr(self.field, "set_step"):  # not in the state dict: the last step's levels
             self.field.set_step(max(self.step - 1, 0))
 
