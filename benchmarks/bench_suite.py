@@ -71,13 +71,18 @@ def source(name: str, meshes: Path) -> tuple[str | None, str]:
 
 
 def capture_tag(
-    views: int, elevations: list[float], size: tuple[int, int] = (320, 256), subpixels: int = 1
+    views: int,
+    elevations: list[float],
+    size: tuple[int, int] = (320, 256),
+    subpixels: int = 1,
+    average: int = 1,
 ) -> str:
     """The cache folder's capture part: ``v24_e20``, ``v24_e20_-10``, ``v24_e20_640x512``,
-    ``v24_e20_ss3`` (3×3 rays per pixel)."""
+    ``v24_e20_ss3`` (3×3 rays per pixel), ``v24_e20_avg16`` (16 frames per image)."""
     tag = f"v{views}_e" + "_".join(f"{e:g}" for e in elevations)
     tag = tag if tuple(size) == (320, 256) else tag + f"_{size[0]}x{size[1]}"
-    return tag if subpixels == 1 else tag + f"_ss{subpixels}"
+    tag = tag if subpixels == 1 else tag + f"_ss{subpixels}"
+    return tag if average == 1 else tag + f"_avg{average}"
 
 
 def scene_for(
@@ -89,17 +94,20 @@ def scene_for(
     max_edge_px: float | None = 2.0,
     size: tuple[int, int] = (320, 256),
     subpixels: int = 1,
+    average: int = 1,
 ) -> Path:
     """The cached scene folder of ``name`` (simulated on first use); ``max_edge_px``
     goes to ``load_object`` (None: the mesh as it is, cached apart as ``__raw``);
     ``size``: the sensor's width and height in pixels, with the default lens (the
     object fills the same share of a larger frame, so it spans more pixels);
-    ``subpixels``: ``SimConfig.subpixels`` (rays per pixel side)."""
+    ``subpixels``: ``SimConfig.subpixels`` (rays per pixel side); ``average``:
+    ``SimConfig.n_average`` (frames averaged per polarizer image)."""
     from tpmvs.simulate import SimConfig, load_object, simulate_scene
     from tpmvs.simulate.config import Sensor
 
     raw = "__raw" if max_edge_px is None else ""
-    folder = cache / f"{name}__{capture_tag(views, elevations, size, subpixels)}{raw}"
+    tag = capture_tag(views, elevations, size, subpixels, average)
+    folder = cache / f"{name}__{tag}{raw}"
     if (folder / "scene.json").is_file():
         return folder
     config = SimConfig(
@@ -108,6 +116,7 @@ def scene_for(
         elevation_deg=elevations[0],
         elevations_deg=tuple(elevations) if len(elevations) > 1 else None,
         subpixels=int(subpixels),
+        n_average=int(average),
     )
     if max_edge_px is not None:  # load_object counts pixels of the 320-wide default camera
         max_edge_px = max_edge_px * 320 / int(size[0])
@@ -356,6 +365,11 @@ def main(argv: list[str] | None = None) -> int:
         "silhouette pixels that mix object and room, as a real lens's blur does",
     )  # fmt: skip
     ap.add_argument(
+        "--average", type=int, default=1,
+        help="frames averaged per polarizer image of the simulated views (default: 1); "
+        "16 divides the noise by 4",
+    )  # fmt: skip
+    ap.add_argument(
         "--raw-meshes", action="store_true",
         help="simulate mesh files as they are (no smoothing of coarse meshes; "
         "tpmvs.simulate.load_object's max_edge_px=None)",
@@ -396,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
             continue
         scene_dir = scene_for(
             name, src, cache, args.views, args.elevations,
-            None if args.raw_meshes else 2.0, tuple(args.size), args.subpixels,
+            None if args.raw_meshes else 2.0, tuple(args.size), args.subpixels, args.average,
         )  # fmt: skip
         if args.eval_only:
             if row_path.is_file():

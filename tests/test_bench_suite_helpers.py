@@ -50,6 +50,8 @@ def test_capture_tag_names_a_sensor_size_only_when_it_is_not_the_default():
     assert capture_tag(24, [20.0]) == "v24_e20"
     assert capture_tag(24, [20.0, -10.0], (320, 256)) == "v24_e20_-10"
     assert capture_tag(48, [20.0], (640, 512)) == "v48_e20_640x512"
+    assert capture_tag(24, [20.0], subpixels=3, average=16) == "v24_e20_ss3_avg16"
+    assert capture_tag(24, [20.0], (320, 256), 1, 1) == "v24_e20"
 
 
 if __name__ == "__main__":
