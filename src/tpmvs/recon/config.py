@@ -60,7 +60,10 @@ class TrainConfig:
     pixel (a lost part scores the most), rescored at every depth-map refresh
     (``tpmvs.recon.focus``); taken out of the in-mask share (``mask_fraction``), so the
     background keeps its pixels. Needs
-    ``visibility="depth"``; method ``tpmvs`` only (others sample as without it). 0: off."""
+    ``visibility="depth"``; method ``tpmvs`` only (others sample as without it). 0: off.
+    Not in ``fast``: the score finds the error (2.6–4.1× the mean on spot and grooved),
+    but it finds the noisiest AoLP too, and training on it made spot 1.45–1.75× worse
+    at 0.1–0.25 and grooved 0.96–1.51× (``benchmarks/results/suite.md``)."""
     residual_from: float = 0.0
     """Share of the steps after which ``residual_fraction`` starts (before it, the
     in-mask share is drawn uniformly)."""
