@@ -10,7 +10,6 @@ import torch
 from torch import nn
 
 from tpmvs.errors import InputError
-from tpmvs.recon import trainer as T
 from tpmvs.recon.averaging import ParameterAverage
 from tpmvs.recon.config import preset
 from tpmvs.recon.synthetic import sphere_scene
@@ -117,26 +116,19 @@ def test_the_trainer_meshes_the_mean_of_its_last_steps(tmp_path):
         torch.testing.assert_close(v, last[name])
 
 
-def test_a_resumed_run_continues_its_average(tmp_path, monkeypatch):
+def test_a_resumed_run_continues_its_average(tmp_path, interrupt_training):
     """Stopped by Ctrl-C at step 5 (3 steps averaged), resumed: the same mean as one run."""
     scene = sphere_scene(n_views=4, width=40, height=32, normalized_radius=0.5)
     cfg = _tiny(average_from=0.25, visibility="trace")
     torch.manual_seed(0)
     whole = reconstruct(scene, tmp_path / "whole", cfg)
-    real = T.Run.train_step
-
-    def interrupted(self):
-        if self.step == 5:
-            raise KeyboardInterrupt
-        return real(self)
-
-    monkeypatch.setattr(T.Run, "train_step", interrupted)
+    restore = interrupt_training(5)
     torch.manual_seed(0)
     with pytest.raises(KeyboardInterrupt):
         reconstruct(scene, tmp_path / "split", cfg)
     saved = torch.load(tmp_path / "split" / "checkpoints" / "latest.pt", weights_only=True)
     assert saved["step"] == 5 and saved["average"]["n"] == 4  # steps 2..5
-    monkeypatch.setattr(T.Run, "train_step", real)
+    restore()
     again = reconstruct(scene, tmp_path / "split", cfg, resume=True)
     assert again.steps == whole.steps == 8
     for name, v in whole.field.state_dict().items():

@@ -160,24 +160,17 @@ def test_point_view_means_is_the_naive_weighted_mean_per_point():
     assert weighted_view_mean(e, vis, w).item() == pytest.approx(means[keep].mean().item())
 
 
-def test_ctrl_c_and_resume_continue_the_depth_maps_and_the_focus(scene, tmp_path, monkeypatch):
+def test_ctrl_c_and_resume_continue_the_depth_maps_and_the_focus(
+    scene, tmp_path, interrupt_training
+):
     """Killed at step 5, between refreshes (0, 4, 8): the resumed run draws from the
     maps and scores of step 4, as the uninterrupted run does, and ends where it ends."""
-    import tpmvs.recon.trainer as T
-
     cfg = _tiny(residual_fraction=0.3)
     full = reconstruct(scene, tmp_path / "a", cfg)
-    real = T.Run.train_step
-
-    def interrupted(self):
-        if self.step == 5:
-            raise KeyboardInterrupt
-        return real(self)
-
-    monkeypatch.setattr(T.Run, "train_step", interrupted)
+    restore = interrupt_training(5)
     with pytest.raises(KeyboardInterrupt):
         reconstruct(scene, tmp_path / "b", cfg)
-    monkeypatch.setattr(T.Run, "train_step", real)
+    restore()
     resumed = reconstruct(scene, tmp_path / "b", cfg, resume=True)
     assert resumed.steps == full.steps == 10
     for (k, a), b in zip(full.field.state_dict().items(), resumed.field.state_dict().values()):

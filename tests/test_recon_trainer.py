@@ -71,22 +71,15 @@ def test_training_fits_the_sphere(scene, tmp_path):
     assert last["tsc"] < first["tsc"]
 
 
-def test_ctrl_c_checkpoint_and_resume_give_the_same_state(scene, tmp_path, monkeypatch):
+def test_ctrl_c_checkpoint_and_resume_give_the_same_state(scene, tmp_path, interrupt_training):
     """Killed at step 4 (Ctrl-C), resumed: ends where an uninterrupted run ends."""
     full = reconstruct(scene, tmp_path / "a", tiny(normal_maps=False))
-    real = T.Run.train_step
-
-    def interrupted(self):
-        if self.step == 4:
-            raise KeyboardInterrupt
-        return real(self)
-
-    monkeypatch.setattr(T.Run, "train_step", interrupted)
+    restore = interrupt_training(4)
     with pytest.raises(KeyboardInterrupt):
         reconstruct(scene, tmp_path / "b", tiny(normal_maps=False))
     state = torch.load(tmp_path / "b" / "checkpoints" / "latest.pt", weights_only=False)
     assert state["step"] == 4
-    monkeypatch.setattr(T.Run, "train_step", real)
+    restore()
     resumed = reconstruct(scene, tmp_path / "b", tiny(normal_maps=False), resume=True)
     assert resumed.steps == full.steps == 10
     for (k, a), b in zip(full.field.state_dict().items(), resumed.field.state_dict().values()):
