@@ -60,6 +60,6 @@ def test_one_subpixel_is_the_centre_ray_and_bad_values_are_named(setup):
     a = render_thermal_view(caster, cam, CFG)
     b = render_thermal_view(caster, _shifted(cam, 0.0, 0.0), dataclasses.replace(CFG, subpixels=1))
     assert np.array_equal(a.stokes, b.stokes) and np.array_equal(a.mask, b.mask)
-    for bad in (0, 9, 2.5):
+    for bad in (0, 9, 2.5, True):
         with pytest.raises(InputError, match="subpixels"):
             SimConfig(subpixels=bad)

@@ -18,7 +18,10 @@ Each time the depth maps of :mod:`tpmvs.render.depth_visibility` are refreshed,
 
 :class:`tpmvs.recon.sampling.PixelSampler` then draws ``residual_fraction`` of
 each batch in proportion to the score (importance sampling by the loss), out of
-the uniform share.
+the in-mask share, so that the background keeps its pixels.
+
+Measured on spot and grooved, it does not pay: the score finds the error, but it
+finds the noisiest AoLP too (``benchmarks/results/suite.md``, fifteenth session).
 """
 
 from __future__ import annotations

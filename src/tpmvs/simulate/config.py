@@ -245,7 +245,9 @@ class SimConfig:
             ),
             "visible_spp": (self.visible_spp >= 1, "must be at least 1 sample per pixel"),
             "subpixels": (
-                isinstance(self.subpixels, int) and 1 <= self.subpixels <= 8,
+                isinstance(self.subpixels, int)
+                and not isinstance(self.subpixels, bool)
+                and 1 <= self.subpixels <= 8,
                 "must be an integer from 1 to 8 (rays per pixel side)",
             ),
         }
