@@ -48,7 +48,7 @@ def test_focus_share_is_drawn_in_proportion_to_the_weights():
     g = (v * 100 + f).numpy()
     got = np.array([(g == 33).mean(), (g == 56).mean(), (g == 172).mean()])
     np.testing.assert_allclose(got, [0.1, 0.2, 0.7], atol=0.01)  # sd ≈ 0.0023
-    assert got.sum() == 1.0  # nothing drawn where the weight is 0
+    assert np.isin(g, [33, 56, 172]).all()  # nothing drawn where the weight is 0
 
 
 def test_focus_comes_out_of_the_in_mask_share_and_zero_weights_give_it_back():

@@ -40,8 +40,13 @@ def tsc_loss(
         Scalar; points seen by no view (zero total weight) are left out, and the
         loss is 0 (still attached to ``normals``) when none remains.
     """
-    e = torch.einsum("pc,pvc->pv", normals, tangents.to(normals.dtype)) ** 2
-    return weighted_view_mean(e, vis, weights)
+    return weighted_view_mean(tsc_residuals(normals, tangents), vis, weights)
+
+
+def tsc_residuals(normals: torch.Tensor, tangents: torch.Tensor) -> torch.Tensor:
+    """``(P, V)`` the TSC residuals ``(nᵀtᵢ)²`` of ``(P, 3)`` normals against ``(P, V, 3)``
+    projected tangents."""
+    return torch.einsum("pc,pvc->pv", normals, tangents.to(normals.dtype)) ** 2
 
 
 def emission_dolp_cos(cos_theta: torch.Tensor, eta: float) -> torch.Tensor:

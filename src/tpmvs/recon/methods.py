@@ -34,7 +34,13 @@ import torch
 from torch import nn
 
 from tpmvs.errors import InputError
-from tpmvs.recon.losses import dolp_loss, point_view_means, projected_tangents, tsc_loss
+from tpmvs.recon.losses import (
+    dolp_loss,
+    point_view_means,
+    projected_tangents,
+    tsc_loss,
+    tsc_residuals,
+)
 from tpmvs.render.views import ViewSet
 
 
@@ -233,7 +239,10 @@ class TSCMethod(Method):
         Bilinear in the doubled angle over the in-mask neighbours (nearest pixel
         if the projection carries no sub-pixel ``uv``).
         """
-        proj = surface.projection
+        return self._aolp_at(surface.projection)
+
+    def _aolp_at(self, proj) -> torch.Tensor:
+        """:meth:`observed_aolp` at a :class:`tpmvs.render.visibility.Projection`."""
         if proj.uv is None:
             return self.views.lookup(self.aolp, proj.flat)
         c = self.views.bilinear(self.doubled, proj.uv.to(self.doubled.dtype))
@@ -264,12 +273,9 @@ class TSCMethod(Method):
         """``(M,)`` the TSC residual ``Σᵢ Φᵢwᵢ(nᵀtᵢ)² / Σᵢ Φᵢwᵢ`` of each point, with this
         data term's AoLP and weights (0 where no view sees it); what
         ``residual_fraction`` samples by (:mod:`tpmvs.recon.focus`)."""
-        surf = Surface(*(None,) * 7, projection=projection)
-        phi = self.observed_aolp(surf)
+        t = projected_tangents(self._aolp_at(projection), self.views.R)
         w = None if self.weights is None else self.views.lookup(self.weights, projection.flat)
-        t = projected_tangents(phi, self.views.R)
-        e = torch.einsum("pc,pvc->pv", normals, t.to(normals.dtype)) ** 2
-        return point_view_means(e, vis, w)[0]
+        return point_view_means(tsc_residuals(normals, t), vis, w)[0]
 
     def _dolp_term(self, surface: Surface, batch: PixelBatch | None = None) -> torch.Tensor:
         """The zenith term (unweighted) at the batch's surface points; ``dolp_views``
