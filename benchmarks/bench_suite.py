@@ -125,6 +125,43 @@ def scene_for(
     return folder
 
 
+MASK_RULES = {
+    "thermal": {},  # tpmvs.polarimetry.thermal_mask's defaults, as `tpmvs capture` uses them
+    "otsu": {"level": "otsu", "radius": 2, "max_hole": None},  # its defaults before 2026-12-22
+}
+
+
+def masked_scene(scene_dir: Path, masks: str) -> Path:
+    """The scene with its masks as a capture would make them from s0 (``masks`` a key
+    of ``MASK_RULES``; ``"gt"``: the simulator's own masks, the scene as it is). The
+    copy sits beside the scene as ``<scene>_m<masks>``; the ground truth is unchanged,
+    so the evaluation is the same."""
+    import shutil
+
+    import cv2
+
+    from tpmvs.data.io import load_scene
+    from tpmvs.polarimetry import thermal_mask
+
+    if masks == "gt":
+        return scene_dir
+    folder = scene_dir.parent / f"{scene_dir.name}_m{masks}"
+    if (folder / "scene.json").is_file():
+        return folder
+    th = load_scene(scene_dir, modalities=("thermal",)).thermal
+    tmp = folder.with_name(folder.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(scene_dir, tmp)
+    files = sorted((tmp / "thermal" / "masks").glob("*.png"))
+    if len(files) != th.n_views:
+        raise SystemExit(f"{scene_dir}: {len(files)} mask files for {th.n_views} views")
+    for f, s in zip(files, np.asarray(th.stokes)):
+        m = thermal_mask(s[..., 0], **MASK_RULES[masks])
+        cv2.imwrite(str(f), np.where(m, 255, 0).astype(np.uint8))
+    tmp.rename(folder)
+    return folder
+
+
 def run_object(name: str, scene_dir: Path, out: Path, args) -> dict:
     """Reconstruct and evaluate one object; returns its row (also ``out/row.json``)."""
     import torch
@@ -370,6 +407,12 @@ def main(argv: list[str] | None = None) -> int:
         "16 divides the noise by 4",
     )  # fmt: skip
     ap.add_argument(
+        "--masks", choices=["gt", *MASK_RULES], default="gt",
+        help="masks to train on: the simulator's (gt, default), or thresholds of s0 as a "
+        "capture makes them: thermal (thermal_mask's defaults), otsu (its rule before "
+        "2026-12-22: Otsu's cut, opening and closing of radius 2, every hole filled)",
+    )  # fmt: skip
+    ap.add_argument(
         "--raw-meshes", action="store_true",
         help="simulate mesh files as they are (no smoothing of coarse meshes; "
         "tpmvs.simulate.load_object's max_edge_px=None)",
@@ -412,6 +455,7 @@ def main(argv: list[str] | None = None) -> int:
             name, src, cache, args.views, args.elevations,
             None if args.raw_meshes else 2.0, tuple(args.size), args.subpixels, args.average,
         )  # fmt: skip
+        scene_dir = masked_scene(scene_dir, args.masks)
         if args.eval_only:
             if row_path.is_file():
                 reevaluate(name, scene_dir, out / name)

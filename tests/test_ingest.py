@@ -17,10 +17,12 @@ from scipy import ndimage
 
 from tpmvs.capture import synthetic as S
 from tpmvs.capture.ingest import ingest_capture
+from tpmvs.capture.layout import load_capture
 from tpmvs.cli.main import main
 from tpmvs.data.io import load_scene, validate_scene
 from tpmvs.errors import SceneError
 from tpmvs.geometry import pixel_grid, pixel_rays
+from tpmvs.polarimetry.mask import DEFAULT_LEVEL
 
 SHARED = Path(os.environ.get("TPMVS_SHARED", Path(__file__).resolve().parents[2] / "shared"))
 REAL = SHARED / "data" / "polarization" / "camera_IMX250MZR.png"
@@ -72,6 +74,7 @@ def test_scene_is_valid_and_matches_truth(ingested):
         assert dR < 0.2
         assert np.linalg.norm(cam.center - (-R_true.T @ t_true)) < 1.5e-3
         hit, phi, cos_t = _sphere_truth(cam, truth["sphere_center"], float(truth["sphere_radius"]))
+        # the capture's mask_level 0.5: its sphere's s0 is uniform out to the edge
         iou = (hit & th.masks[i]).sum() / (hit | th.masks[i]).sum()
         assert iou > 0.99  # poses, stereo and undistortion together (0.98 without undistortion)
         shift = np.subtract(ndimage.center_of_mass(th.masks[i]), ndimage.center_of_mass(hit))
@@ -161,6 +164,27 @@ def test_markers_of_another_dictionary_name_the_files(ingested, tmp_path):
     (cap / "capture.json").write_text(json.dumps(meta))
     with pytest.raises(SceneError, match=r"DICT_APRILTAG_36h11.*000/markers\.png"):
         ingest_capture(cap, tmp_path / "scene")
+
+
+def test_mask_level_of_capture_json(ingested, tmp_path):
+    """The capture's ``thermal.mask_level`` reaches the threshold masks: at the default
+    0.3 the masks of this uniform sphere grow by a ring of edge pixels, no more."""
+    cap = shutil.copytree(ingested[0], tmp_path / "cap")
+    meta = json.loads((cap / "capture.json").read_text())
+    for bad in (1.5, 0, "high", True):
+        meta["thermal"]["mask_level"] = bad
+        (cap / "capture.json").write_text(json.dumps(meta))
+        with pytest.raises(SceneError, match=r"capture\.json.*thermal\.mask_level"):
+            load_capture(cap)
+    del meta["thermal"]["mask_level"]
+    (cap / "capture.json").write_text(json.dumps(meta))
+    assert load_capture(cap).thermal.mask_level == DEFAULT_LEVEL
+    ingest_capture(cap, tmp_path / "scene")
+    low = load_scene(tmp_path / "scene").thermal.masks
+    half = load_scene(ingested[1]).thermal.masks
+    assert (low >= half).all() and low.sum() > half.sum()
+    ring = np.stack([ndimage.binary_dilation(h) & ~h for h in half])
+    assert not (low & ~half & ~ring).any()
 
 
 def test_calibrate_cli_writes_calibration(ingested, tmp_path, capsys):

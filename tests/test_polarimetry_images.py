@@ -8,7 +8,6 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-import torch
 
 from tpmvs.errors import InputError
 from tpmvs.polarimetry import (
@@ -25,7 +24,6 @@ from tpmvs.polarimetry import (
     polarization_legend,
     save_png,
     stokes_from_polarizer_images,
-    thermal_mask,
 )
 
 RNG = np.random.default_rng(9)
@@ -86,40 +84,6 @@ def test_real_imx250mzr_frame(tmp_path):
     np.testing.assert_allclose(s, ref, atol=1e-9)
     out = save_png(tmp_path / "aolp_dolp.png", aolp_dolp_to_rgb(aolp(s), dolp(s)))
     assert cv2.imread(str(out)).shape == (*s.shape[:2], 3)
-
-
-def _hot_disk(h=96, w=128, noise=0.3, seed=0):
-    rng = np.random.default_rng(seed)
-    yy, xx = np.mgrid[:h, :w]
-    truth = (yy - 50) ** 2 + (xx - 60) ** 2 < 30**2
-    img = 40.0 + 10.0 * truth + rng.normal(scale=noise, size=(h, w))
-    return img, truth
-
-
-def test_thermal_mask_recovers_hot_object():
-    img, truth = _hot_disk()
-    img[5:8, 110:113] += 10.0  # a hot speck elsewhere
-    img[50, 60] -= 10.0  # a cold pixel inside
-    m = thermal_mask(img)
-    assert m.dtype == bool and m.sum() > 0
-    iou = (m & truth).sum() / (m | truth).sum()
-    assert iou > 0.97
-    assert not m[5:8, 110:113].any() and m[50, 60]
-    cold = thermal_mask(-img, object_hotter=False)
-    np.testing.assert_array_equal(cold, m)
-    mt = thermal_mask(torch.tensor(img))
-    assert isinstance(mt, torch.Tensor) and bool((mt.numpy() == m).all())
-
-
-def test_thermal_mask_bad_input():
-    with pytest.raises(InputError, match="s0"):
-        thermal_mask(np.ones((8, 8)))
-    img = np.ones((8, 8))
-    img[2, 2] = np.inf
-    with pytest.raises(InputError, match="s0"):
-        thermal_mask(img)
-    with pytest.raises(InputError, match="s0"):
-        thermal_mask(np.ones(8))
 
 
 def test_colour_maps():

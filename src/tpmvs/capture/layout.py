@@ -42,6 +42,8 @@ class CameraSpec:
             ``"bilinear"`` (full resolution), for ``"mosaic"`` cameras.
         image_units: what the written images hold (e.g. ``"counts"``).
         calibration_board: the board its intrinsics are calibrated from.
+        mask_level: where threshold masks cut between the room's level (0) and the
+            object's (1) (:func:`tpmvs.polarimetry.thermal_mask`'s ``level``).
     """
 
     name: str
@@ -52,6 +54,7 @@ class CameraSpec:
     demosaic: str = "superpixel"
     image_units: str = "counts"
     calibration_board: BoardSpec | None = None
+    mask_level: float = 0.3
 
 
 @dataclass
@@ -106,6 +109,11 @@ def _camera(d: Any, name: str) -> CameraSpec:
     er = d.get("extinction_ratio")
     if er is not None and (isinstance(er, bool) or not isinstance(er, (int, float)) or not er > 1):
         raise InputError(f"{name}.extinction_ratio", f"must be > 1 (Tmax/Tmin), got {er!r}")
+    from tpmvs.polarimetry.mask import DEFAULT_LEVEL
+
+    level = d.get("mask_level", DEFAULT_LEVEL)
+    if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0 < level < 1:
+        raise InputError(f"{name}.mask_level", f"must lie in (0, 1), got {level!r}")
     layout, demosaic = d.get("layout", "IMX250MZR"), d.get("demosaic", "superpixel")
     if kind == "mosaic":
         _check_mosaic(name, layout, demosaic)
@@ -121,6 +129,7 @@ def _camera(d: Any, name: str) -> CameraSpec:
         calibration_board=None
         if board is None
         else BoardSpec.from_dict(board, f"{name}.calibration_board"),
+        mask_level=float(level),
     )
 
 

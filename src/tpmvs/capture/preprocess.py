@@ -230,9 +230,11 @@ def view_mask(
         m = undistort((raw > 127).astype(np.float32), nearest=True) > 0.5
         where = user
     else:
+        spec = getattr(capture, camera)
         brighter = capture.meta.get(camera, {}).get("object_brighter", True)
         valid = undistort(np.ones_like(s0), nearest=True) > 0.5
-        m = thermal_mask(np.where(valid, s0, np.median(s0[valid])), object_hotter=brighter) & valid
+        fill = np.where(valid, s0, np.median(s0[valid]))
+        m = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level) & valid
         where = capture.view_dir(i)
     if not m.any():
         raise SceneError(where, f"the {camera} mask of view {i} is empty")

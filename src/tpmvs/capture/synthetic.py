@@ -189,6 +189,9 @@ def make_synthetic_capture(
             "extinction_ratio": er,
             "image_units": "counts",
             "calibration_board": THERMAL_BOARD.to_dict(),
+            # the stand-in sphere's s0 is uniform out to its edge (no Fresnel limb), so
+            # a pixel's contrast is its coverage, and half-covered pixels read 0.5
+            "mask_level": 0.5,
         },
         "visible": {"kind": visible_kind, "calibration_board": VISIBLE_BOARD.to_dict(), "bits": 8},
         "stereo_board": THERMAL_BOARD.to_dict(),

@@ -90,7 +90,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--mask",
         choices=("none", "hot", "cold"),
         default="none",
-        help="Otsu object mask on s0: object hotter or colder than background (default: none)",
+        help="object mask on s0 (tpmvs.polarimetry.thermal_mask: a cut at 0.3 of the way from the "
+        "background's level to the object's): object hotter or colder than background "
+        "(default: none)",
     )
     p.set_defaults(func=run)
 

@@ -1,8 +1,27 @@
-"""Object masks from thermal intensity: Otsu threshold + morphological clean-up.
+"""Object masks from thermal intensity: a cut between the background's and the
+object's levels, then clean-up that keeps thin parts and the gaps between them.
 
-A heated object against a room-temperature background is bright in s0; a
-global Otsu threshold separates the two, and opening/closing, hole filling and
-keeping the largest connected components remove noise and speckle.
+A heated object against a room-temperature background is bright in s0. Otsu's
+threshold splits the image into two classes; their medians are the background's
+level ``b`` and the object's level ``o``, and a pixel is the object's where
+``(s0 − b) / (o − b) > level``.
+
+Why ``level`` is 0.3 and not Otsu's own cut (about 0.5): at a smooth object's
+limb the surface is seen at grazing angles, where its emissivity falls (Fresnel:
+about 0.55 of its value at normal incidence over the outer half-pixel, for
+η = 1.5) and the room's reflection takes its place. A pixel half covered by the
+object then reads about 0.5 × 0.55 ≈ 0.28 of the full contrast, so a cut at
+Otsu's half-way point drops a ring of pixels whose centre ray does hit the object,
+and the masks shrink. On simulated captures with mixed silhouette pixels
+(``tpmvs simulate --subpixels 3``) a cut at 0.3 disagrees with the pixels'
+coverage ≥ ½ in 3.5× fewer pixels than Otsu's cut (``docs/capture.md``).
+
+The clean-up no longer opens and closes the mask by default (``radius=0``):
+an opening with a disk of radius r deletes every part narrower than 2r + 1
+pixels (a rod, a fin, a bottle's neck seen far away), and a closing fills every
+gap as narrow (between a flipper and a body). Only holes of at most ``max_hole``
+pixels are filled (dead pixels), and only the ``keep`` largest connected
+components are kept (a warm speck elsewhere in the room).
 """
 
 from __future__ import annotations
@@ -15,18 +34,54 @@ from scipy import ndimage
 from tpmvs.errors import InputError
 from tpmvs.physics._array import is_torch
 
+DEFAULT_LEVEL = 0.3
+"""Default cut between background (0) and object (1) levels; see the module's text."""
+
 
 def _disk(radius: int) -> np.ndarray:
     r = np.arange(-radius, radius + 1)
     return (r[:, None] ** 2 + r[None, :] ** 2) <= radius**2
 
 
+def contrast(s0: np.ndarray, object_hotter: bool = True) -> np.ndarray:
+    """``(s0 − b) / (o − b)``: 0 at the background's level, 1 at the object's.
+
+    ``b`` and ``o`` are the medians of the two classes of Otsu's threshold (for a
+    colder object, ``o`` is the darker class's). Raises :class:`InputError` for a
+    constant image.
+    """
+    from skimage.filters import threshold_otsu
+
+    if np.ptp(s0) == 0:
+        raise InputError("s0", "is constant: no threshold separates object and background")
+    t = threshold_otsu(s0)
+    hi, lo = float(np.median(s0[s0 > t])), float(np.median(s0[s0 <= t]))
+    b, o = (lo, hi) if object_hotter else (hi, lo)
+    return (s0 - b) / (o - b)
+
+
+def _fill_small_holes(m: np.ndarray, max_hole: int | None) -> np.ndarray:
+    if max_hole == 0:
+        return m
+    filled = ndimage.binary_fill_holes(m)
+    if max_hole is None:
+        return filled
+    holes, n = ndimage.label(filled & ~m)
+    if n == 0:
+        return m
+    sizes = np.bincount(holes.ravel())
+    small = sizes <= max_hole
+    small[0] = False
+    return m | small[holes]
+
+
 def thermal_mask(
     s0: Any,
     object_hotter: bool = True,
-    radius: int = 2,
+    level: float | str = DEFAULT_LEVEL,
+    radius: int = 0,
     keep: int = 1,
-    fill_holes: bool = True,
+    max_hole: int | None = 2,
 ) -> Any:
     """Boolean object mask of a thermal intensity image.
 
@@ -34,32 +89,53 @@ def thermal_mask(
         s0: ``(H, W)`` intensity (radiance or counts), finite.
         object_hotter: the object is brighter than the background (default);
             ``False`` for an object colder than its surroundings.
-        radius: radius in pixels of the disk used for opening then closing
-            (0 disables the morphology).
+        level: where to cut between the background's level (0) and the object's
+            (1), both found by Otsu's threshold; in (0, 1). ``"otsu"`` cuts at
+            Otsu's threshold itself (the behaviour before 0.3 was the default;
+            it shrinks the mask at smooth limbs by about a pixel's share).
+        radius: radius in pixels of a disk used for opening then closing; 0 (the
+            default) skips both, which would delete parts and fill gaps narrower
+            than ``2 * radius + 1`` pixels. Use 1–2 only for a speckled image.
         keep: how many of the largest connected components to keep (≥ 1).
-        fill_holes: fill holes enclosed by the object.
+        max_hole: fill holes of at most this many pixels (dead pixels); ``None``
+            fills every hole (also a mug handle's), 0 none.
 
     Returns:
         ``(H, W)`` bool mask (NumPy, or a torch bool tensor on ``s0``'s device).
-    """
-    from skimage.filters import threshold_otsu
 
+    Raises:
+        InputError: naming the argument for a non-2-D or non-finite image, a
+            constant image, or a parameter out of range.
+    """
     img = np.asarray(s0.detach().cpu() if is_torch(s0) else s0, dtype=np.float64)
     if img.ndim != 2:
         raise InputError("s0", f"must be a 2-D (H, W) image, got shape {img.shape}")
     if not np.all(np.isfinite(img)):
         raise InputError("s0", f"has {int((~np.isfinite(img)).sum())} non-finite pixel(s)")
-    if keep < 1 or radius < 0:
-        raise InputError("keep" if keep < 1 else "radius", "must be ≥ 1 (keep) / ≥ 0 (radius)")
-    if np.ptp(img) == 0:
-        raise InputError("s0", "is constant: no threshold separates object and background")
-    t = threshold_otsu(img)
-    m = img > t if object_hotter else img <= t
+    if isinstance(keep, bool) or not isinstance(keep, (int, np.integer)) or keep < 1:
+        raise InputError("keep", f"must be an integer ≥ 1, got {keep!r}")
+    if isinstance(radius, bool) or not isinstance(radius, (int, np.integer)) or radius < 0:
+        raise InputError("radius", f"must be an integer ≥ 0, got {radius!r}")
+    if max_hole is not None and (
+        isinstance(max_hole, bool) or not isinstance(max_hole, (int, np.integer)) or max_hole < 0
+    ):
+        raise InputError("max_hole", f"must be an integer ≥ 0 or None, got {max_hole!r}")
+    if level != "otsu" and (
+        isinstance(level, (bool, str)) or not isinstance(level, (int, float)) or not 0 < level < 1
+    ):
+        raise InputError("level", f"must lie in (0, 1) or be 'otsu', got {level!r}")
+    c = contrast(img, object_hotter)
+    if level == "otsu":
+        from skimage.filters import threshold_otsu
+
+        t = threshold_otsu(img)
+        m = img > t if object_hotter else img <= t
+    else:
+        m = c > level
     if radius > 0:
         m = ndimage.binary_opening(m, _disk(radius))
         m = ndimage.binary_closing(m, _disk(radius), border_value=0)
-    if fill_holes:
-        m = ndimage.binary_fill_holes(m)
+    m = _fill_small_holes(m, max_hole)
     labels, n = ndimage.label(m)
     if n > keep:
         sizes = np.bincount(labels.ravel())[1:]
