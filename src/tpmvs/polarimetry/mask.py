@@ -7,14 +7,17 @@ level ``b`` and the object's level ``o``, and a pixel is the object's where
 ``(s0 − b) / (o − b) > level``.
 
 Why ``level`` is 0.3 and not Otsu's own cut (about 0.5): at a smooth object's
-limb the surface is seen at grazing angles, where its emissivity falls (Fresnel:
-about 0.55 of its value at normal incidence over the outer half-pixel, for
-η = 1.5) and the room's reflection takes its place. A pixel half covered by the
-object then reads about 0.5 × 0.55 ≈ 0.28 of the full contrast, so a cut at
+limb the surface is seen at grazing angles, where its emissivity falls and the
+room's reflection takes its place. Averaged over the outer half-pixel, the
+emissivity is 0.68, 0.53 and 0.42 of its value at normal incidence for a limb
+whose radius of curvature is 10, 24 and 50 pixels (Fresnel, η = 1.5). A pixel
+half covered by the object then reads 0.2–0.34 of the full contrast, so a cut at
 Otsu's half-way point drops a ring of pixels whose centre ray does hit the object,
-and the masks shrink. On simulated captures with mixed silhouette pixels
-(``tpmvs simulate --subpixels 3``) a cut at 0.3 disagrees with the pixels'
-coverage ≥ ½ in 3.5× fewer pixels than Otsu's cut (``docs/capture.md``).
+and the masks shrink. On simulated captures of 11 objects with mixed silhouette
+pixels (``tpmvs simulate --subpixels 3``) the rule below disagrees with the pixels'
+coverage ≥ ½ in 2.9× fewer pixels than Otsu's cut with the old opening and closing
+(4.8× with one ray per pixel); the level was chosen on two other objects
+(``docs/capture.md``, "Masks from the thermal image").
 
 The clean-up no longer opens and closes the mask by default (``radius=0``):
 an opening with a disk of radius r deletes every part narrower than 2r + 1
