@@ -131,9 +131,24 @@ MASK_RULES = {
 }
 
 
+def _mask_choice(text: str) -> str:
+    if text in ("gt", *MASK_RULES):
+        return text
+    try:
+        ok = text.startswith("level=") and 0 < float(text[6:]) < 1
+    except ValueError:
+        ok = False
+    if not ok:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: one of gt, {', '.join(MASK_RULES)} or level=X with 0 < X < 1"
+        )
+    return text
+
+
 def masked_scene(scene_dir: Path, masks: str) -> Path:
     """The scene with its masks as a capture would make them from s0 (``masks`` a key
-    of ``MASK_RULES``; ``"gt"``: the simulator's own masks, the scene as it is). The
+    of ``MASK_RULES``, or ``"level=X"``: the default rule cut at X; ``"gt"``: the
+    simulator's own masks, the scene as it is). The
     copy sits beside the scene as ``<scene>_m<masks>``; the ground truth is unchanged,
     so the evaluation is the same."""
     import shutil
@@ -145,6 +160,7 @@ def masked_scene(scene_dir: Path, masks: str) -> Path:
 
     if masks == "gt":
         return scene_dir
+    rule = MASK_RULES.get(masks) if not masks.startswith("level=") else {"level": float(masks[6:])}
     folder = scene_dir.parent / f"{scene_dir.name}_m{masks}"
     if (folder / "scene.json").is_file():
         return folder
@@ -156,7 +172,7 @@ def masked_scene(scene_dir: Path, masks: str) -> Path:
     if len(files) != th.n_views:
         raise SystemExit(f"{scene_dir}: {len(files)} mask files for {th.n_views} views")
     for f, s in zip(files, np.asarray(th.stokes)):
-        m = thermal_mask(s[..., 0], **MASK_RULES[masks])
+        m = thermal_mask(s[..., 0], **rule)
         cv2.imwrite(str(f), np.where(m, 255, 0).astype(np.uint8))
     tmp.rename(folder)
     return folder
@@ -407,10 +423,11 @@ def main(argv: list[str] | None = None) -> int:
         "16 divides the noise by 4",
     )  # fmt: skip
     ap.add_argument(
-        "--masks", choices=["gt", *MASK_RULES], default="gt",
+        "--masks", type=_mask_choice, default="gt",
         help="masks to train on: the simulator's (gt, default), or thresholds of s0 as a "
-        "capture makes them: thermal (thermal_mask's defaults), otsu (its rule before "
-        "2026-12-22: Otsu's cut, opening and closing of radius 2, every hole filled)",
+        "capture makes them: thermal (thermal_mask's defaults), level=X (the same, cut "
+        "at X), otsu (its rule before 2026-12-22: Otsu's cut, opening and closing of "
+        "radius 2, every hole filled)",
     )  # fmt: skip
     ap.add_argument(
         "--raw-meshes", action="store_true",

@@ -97,7 +97,7 @@ def test_simulate_out_below_a_file(tmp_path, capsys):
 def test_polarimetry_mask_of_pure_noise(tmp_path, capsys):
     rng = np.random.default_rng(0)
     paths = []
-    for k in range(4):  # salt noise: Otsu picks pixels, the morphology removes them all
+    for k in range(4):  # pure noise: no level stands out of the spread, so no object
         paths.append(tmp_path / f"{k}.tiff")
         tifffile.imwrite(paths[-1], rng.uniform(0, 1, (16, 16)).astype(np.float32))
     argv = ["polarimetry", *paths, "--out", tmp_path / "o", "--mask", "hot"]

@@ -132,3 +132,12 @@ def test_bad_images_are_named():
     for bad in (np.ones((8, 8)), np.ones(8), np.pad([[np.inf]], 3)):
         with pytest.raises(InputError, match="s0"):
             thermal_mask(bad)
+
+
+def test_nothing_stands_out_of_pure_noise():
+    rng = np.random.default_rng(0)
+    for noise in (rng.uniform(0, 1, (64, 64)), rng.normal(0, 1, (64, 64))):
+        assert not thermal_mask(noise).any()  # the caller names the empty mask
+    # a faint object well above the noise still stands out: contrast 10σ
+    truth = _disk()
+    assert (thermal_mask(_scene(truth, noise=1.0, seed=3)) == truth).mean() > 0.98

@@ -46,6 +46,26 @@ def _disk(radius: int) -> np.ndarray:
     return (r[:, None] ** 2 + r[None, :] ** 2) <= radius**2
 
 
+MIN_SEPARATION = 3.0
+"""An object stands out when its level and the background's differ by at least this
+many times the sum of the two classes' spreads (1.4826 × their median absolute
+deviations); below it (pure noise, a lens cap) the mask is empty."""
+
+
+def _levels(s0: np.ndarray, object_hotter: bool) -> tuple[float, float, float]:
+    """Background level, object level, and the two classes' summed spreads."""
+    from skimage.filters import threshold_otsu
+
+    if np.ptp(s0) == 0:
+        raise InputError("s0", "is constant: no threshold separates object and background")
+    t = threshold_otsu(s0)
+    hi, lo = s0[s0 > t], s0[s0 <= t]
+    mh, ml = float(np.median(hi)), float(np.median(lo))
+    spread = 1.4826 * (np.median(np.abs(hi - mh)) + np.median(np.abs(lo - ml)))
+    b, o = (ml, mh) if object_hotter else (mh, ml)
+    return b, o, float(spread)
+
+
 def contrast(s0: np.ndarray, object_hotter: bool = True) -> np.ndarray:
     """``(s0 − b) / (o − b)``: 0 at the background's level, 1 at the object's.
 
@@ -53,13 +73,7 @@ def contrast(s0: np.ndarray, object_hotter: bool = True) -> np.ndarray:
     colder object, ``o`` is the darker class's). Raises :class:`InputError` for a
     constant image.
     """
-    from skimage.filters import threshold_otsu
-
-    if np.ptp(s0) == 0:
-        raise InputError("s0", "is constant: no threshold separates object and background")
-    t = threshold_otsu(s0)
-    hi, lo = float(np.median(s0[s0 > t])), float(np.median(s0[s0 <= t]))
-    b, o = (lo, hi) if object_hotter else (hi, lo)
+    b, o, _ = _levels(np.asarray(s0, dtype=np.float64), object_hotter)
     return (s0 - b) / (o - b)
 
 
@@ -104,7 +118,9 @@ def thermal_mask(
             fills every hole (also a mug handle's), 0 none.
 
     Returns:
-        ``(H, W)`` bool mask (NumPy, or a torch bool tensor on ``s0``'s device).
+        ``(H, W)`` bool mask (NumPy, or a torch bool tensor on ``s0``'s device);
+        empty where no object stands out of the background (the two levels differ
+        by less than ``MIN_SEPARATION`` times the classes' spreads, as in pure noise).
 
     Raises:
         InputError: naming the argument for a non-2-D or non-finite image, a
@@ -127,7 +143,11 @@ def thermal_mask(
         isinstance(level, (bool, str)) or not isinstance(level, (int, float)) or not 0 < level < 1
     ):
         raise InputError("level", f"must lie in (0, 1) or be 'otsu', got {level!r}")
-    c = contrast(img, object_hotter)
+    b, o, spread = _levels(img, object_hotter)
+    if abs(o - b) < MIN_SEPARATION * spread:
+        m = np.zeros(img.shape, bool)  # nothing stands out of the background
+        return _torch_like(m, s0)
+    c = (img - b) / (o - b)
     if level == "otsu":
         from skimage.filters import threshold_otsu
 
@@ -144,8 +164,13 @@ def thermal_mask(
         sizes = np.bincount(labels.ravel())[1:]
         largest = np.argsort(sizes)[::-1][:keep] + 1
         m = np.isin(labels, largest)
-    if is_torch(s0):
+    return _torch_like(m, s0)
+
+
+def _torch_like(m: np.ndarray, like: Any) -> Any:
+    """``m`` as a torch tensor on ``like``'s device if ``like`` is one, else as is."""
+    if is_torch(like):
         import torch
 
-        return torch.as_tensor(m, device=s0.device)
+        return torch.as_tensor(m, device=like.device)
     return m
