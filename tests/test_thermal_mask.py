@@ -141,3 +141,6 @@ def test_nothing_stands_out_of_pure_noise():
     # a faint object well above the noise still stands out: contrast 10σ
     truth = _disk()
     assert (thermal_mask(_scene(truth, noise=1.0, seed=3)) == truth).mean() > 0.98
+    # an object hot at its foot and barely warm at its top still stands out
+    ramp = 40.0 + truth * np.linspace(30.0, 2.0, truth.shape[0])[:, None]
+    assert thermal_mask(ramp + np.random.default_rng(1).normal(0, 0.05, ramp.shape)).any()

@@ -46,14 +46,15 @@ def _disk(radius: int) -> np.ndarray:
     return (r[:, None] ** 2 + r[None, :] ** 2) <= radius**2
 
 
-MIN_SEPARATION = 3.0
+MIN_SEPARATION = 5.0
 """An object stands out when its level and the background's differ by at least this
-many times the sum of the two classes' spreads (1.4826 × their median absolute
-deviations); below it (pure noise, a lens cap) the mask is empty."""
+many times the background's spread (1.4826 × its median absolute deviation): pure
+noise gives 2.3–3.0, the simulated scenes 70–580 (a gradient of 10 K along the object does
+not count: the object's own spread is not used). Below it the mask is empty."""
 
 
 def _levels(s0: np.ndarray, object_hotter: bool) -> tuple[float, float, float]:
-    """Background level, object level, and the two classes' summed spreads."""
+    """Background level, object level, and the background class's spread."""
     from skimage.filters import threshold_otsu
 
     if np.ptp(s0) == 0:
@@ -61,9 +62,8 @@ def _levels(s0: np.ndarray, object_hotter: bool) -> tuple[float, float, float]:
     t = threshold_otsu(s0)
     hi, lo = s0[s0 > t], s0[s0 <= t]
     mh, ml = float(np.median(hi)), float(np.median(lo))
-    spread = 1.4826 * (np.median(np.abs(hi - mh)) + np.median(np.abs(lo - ml)))
-    b, o = (ml, mh) if object_hotter else (mh, ml)
-    return b, o, float(spread)
+    b, o, room = (ml, mh, lo) if object_hotter else (mh, ml, hi)
+    return b, o, float(1.4826 * np.median(np.abs(room - b)))
 
 
 def contrast(s0: np.ndarray, object_hotter: bool = True) -> np.ndarray:
@@ -120,7 +120,7 @@ def thermal_mask(
     Returns:
         ``(H, W)`` bool mask (NumPy, or a torch bool tensor on ``s0``'s device);
         empty where no object stands out of the background (the two levels differ
-        by less than ``MIN_SEPARATION`` times the classes' spreads, as in pure noise).
+        by less than ``MIN_SEPARATION`` times the background's spread, as in noise).
 
     Raises:
         InputError: naming the argument for a non-2-D or non-finite image, a
