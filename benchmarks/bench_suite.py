@@ -127,7 +127,7 @@ def scene_for(
 
 MASK_RULES = {
     "thermal": {},  # tpmvs.polarimetry.thermal_mask's defaults, as `tpmvs capture` uses them
-    "otsu": {"level": "otsu", "radius": 2, "max_hole": None},  # its defaults before 2026-12-22
+    "otsu": {"level": "otsu", "radius": 2, "max_hole": None},  # its defaults until 2026-12-21
 }
 
 
@@ -426,7 +426,7 @@ def main(argv: list[str] | None = None) -> int:
         "--masks", type=_mask_choice, default="gt",
         help="masks to train on: the simulator's (gt, default), or thresholds of s0 as a "
         "capture makes them: thermal (thermal_mask's defaults), level=X (the same, cut "
-        "at X), otsu (its rule before 2026-12-22: Otsu's cut, opening and closing of "
+        "at X), otsu (its rule until 2026-12-21: Otsu's cut, opening and closing of "
         "radius 2, every hole filled)",
     )  # fmt: skip
     ap.add_argument(
