@@ -48,9 +48,10 @@ def _disk(radius: int) -> np.ndarray:
 
 MIN_SEPARATION = 5.0
 """An object stands out when its level and the background's differ by at least this
-many times the background's spread (1.4826 × its median absolute deviation): pure
-noise gives 2.3–3.0, the simulated scenes 70–580 (a gradient of 10 K along the object does
-not count: the object's own spread is not used). Below it the mask is empty."""
+many times the background's spread (1.4826 × its median absolute deviation). Pure
+noise gives 2.3–3.0 and the simulated scenes 70–580. The object's own spread is not
+used, so a gradient of 10 K along the object does not count against it. Below this
+the mask is empty."""
 
 
 def _levels(s0: np.ndarray, object_hotter: bool) -> tuple[float, float, float]:
