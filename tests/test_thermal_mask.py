@@ -2,9 +2,9 @@
 object falls, and a clean-up that keeps thin parts and real gaps.
 
 Oracles: the coverage of each pixel by the object (the mean of 3×3 one-ray renders of
-the simulator, whose centre ray decides the ground-truth mask); closed-form shapes
-(a disk, a one-pixel rod, a notch, holes of known size); Otsu's threshold from
-scikit-image."""
+the simulator with shifted principal points; the simulator's own mask is coverage
+≥ ½); closed-form shapes (a disk, a one-pixel rod, a slot, holes of known size);
+Otsu's threshold from scikit-image."""
 
 from __future__ import annotations
 
@@ -59,7 +59,7 @@ def limb():
 
 def test_the_cut_follows_the_pixels_coverage_at_a_smooth_limb(limb):
     s0, cover = limb
-    truth = cover >= 0.5  # the simulator's mask: the pixel's centre ray meets the object
+    truth = cover >= 0.5  # the simulator's mask: at least half the pixel's rays meet it
     new, old = thermal_mask(s0), thermal_mask(s0, **OLD)
     wrong_new, wrong_old = (new != truth).sum(), (old != truth).sum()
     edge = (cover > 0) & (cover < 1)
