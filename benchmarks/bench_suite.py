@@ -126,7 +126,7 @@ def scene_for(
 
 
 MASK_RULES = {
-    "thermal": {},  # tpmvs.polarimetry.thermal_mask's defaults, as `tpmvs capture` uses them
+    "thermal": {},  # tpmvs.polarimetry.thermal_mask's defaults, as `tpmvs ingest` uses them
     "otsu": {"level": "otsu", "radius": 2, "max_hole": None},  # its defaults until 2026-12-21
 }
 
@@ -146,23 +146,27 @@ def _mask_choice(text: str) -> str:
 
 
 def masked_scene(scene_dir: Path, masks: str) -> Path:
-    """The scene with its masks as a capture would make them from s0 (``masks`` a key
-    of ``MASK_RULES``, or ``"level=X"``: the default rule cut at X; ``"gt"``: the
-    simulator's own masks, the scene as it is). The
-    copy sits beside the scene as ``<scene>_m<masks>``; the ground truth is unchanged,
-    so the evaluation is the same."""
+    """The scene with its masks as a capture would make them from s0.
+
+    ``masks`` is a key of ``MASK_RULES``, or ``"level=X"`` (the default rule cut at
+    X), or ``"gt"`` (the simulator's own masks: the scene as it is). The copy sits
+    beside the scene as ``<scene>_m<masks>``, with the rule it was made by in
+    ``mask_rule.json`` (made again when the rule has changed). The ground truth is
+    unchanged, so the evaluation is the same."""
     import shutil
 
     import cv2
 
     from tpmvs.data.io import load_scene
-    from tpmvs.polarimetry import thermal_mask
+    from tpmvs.polarimetry import mask as M
 
     if masks == "gt":
         return scene_dir
     rule = MASK_RULES.get(masks) if not masks.startswith("level=") else {"level": float(masks[6:])}
+    made_by = {"rule": rule, "default_level": M.DEFAULT_LEVEL, "min_separation": M.MIN_SEPARATION}
     folder = scene_dir.parent / f"{scene_dir.name}_m{masks}"
-    if (folder / "scene.json").is_file():
+    stamp = folder / "mask_rule.json"
+    if stamp.is_file() and json.loads(stamp.read_text()) == made_by:
         return folder
     th = load_scene(scene_dir, modalities=("thermal",)).thermal
     tmp = folder.with_name(folder.name + ".tmp")
@@ -172,8 +176,10 @@ def masked_scene(scene_dir: Path, masks: str) -> Path:
     if len(files) != th.n_views:
         raise SystemExit(f"{scene_dir}: {len(files)} mask files for {th.n_views} views")
     for f, s in zip(files, np.asarray(th.stokes)):
-        m = thermal_mask(s[..., 0], **rule)
+        m = M.thermal_mask(s[..., 0], **rule)
         cv2.imwrite(str(f), np.where(m, 255, 0).astype(np.uint8))
+    (tmp / "mask_rule.json").write_text(json.dumps(made_by))
+    shutil.rmtree(folder, ignore_errors=True)
     tmp.rename(folder)
     return folder
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from bench_suite import capture_tag, worst_band_recall
+from bench_suite import capture_tag, masked_scene, worst_band_recall
 from suite_compare import table
 
 
@@ -56,3 +56,30 @@ def test_capture_tag_names_a_sensor_size_only_when_it_is_not_the_default():
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_masked_scene_thresholds_s0_and_keeps_the_truth(tmp_path):
+    """``--masks``: the copy's masks are ``thermal_mask`` of each view's s0, the
+    ground truth is the scene's, and a changed rule makes the copy again."""
+    import numpy as np
+
+    from tpmvs.data.io import load_scene
+    from tpmvs.polarimetry import thermal_mask
+    from tpmvs.simulate import Sensor, SimConfig, load_object, simulate_scene
+
+    scene = tmp_path / "s"
+    cfg = SimConfig(n_views=2, sensor=Sensor(width=48, height=40, pitch_um=80.0), subpixels=3)
+    simulate_scene(load_object("vase", size_m=0.15), scene, cfg, progress=False)
+    assert masked_scene(scene, "gt") == scene
+    got = masked_scene(scene, "level=0.5")
+    a, b = load_scene(scene).thermal, load_scene(got).thermal
+    for i in range(2):
+        np.testing.assert_array_equal(b.masks[i], thermal_mask(a.stokes[i][..., 0], level=0.5))
+        np.testing.assert_array_equal(b.stokes[i], a.stokes[i])
+    assert (got / "gt" / "mesh.ply").read_bytes() == (scene / "gt" / "mesh.ply").read_bytes()
+    otsu = masked_scene(scene, "otsu")
+    assert not np.array_equal(load_scene(otsu).thermal.masks, b.masks)
+    stamp = got / "mask_rule.json"
+    stamp.write_text(stamp.read_text().replace("0.5", "0.25"))  # made by another rule
+    masked_scene(scene, "level=0.5")
+    assert '"level": 0.5' in stamp.read_text()
