@@ -174,6 +174,15 @@ def test_polarimetry_dolp_max_out_of_range(tmp_path, capsys, value):
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.parametrize("value", ["0", "1", "-0.2"])
+def test_polarimetry_mask_level_out_of_range(tmp_path, capsys, value):
+    raw = tmp_path / "raw.npy"
+    np.save(raw, np.ones((4, 6)))
+    argv = ["polarimetry", raw, "--out", tmp_path / "o", "--mask", "hot", "--mask-level", value]
+    _fails(argv, capsys, "--mask-level")
+    assert not (tmp_path / "o").exists()
+
+
 def test_polarimetry_images_of_different_sizes(tmp_path, capsys):
     paths = []
     for k, shape in enumerate([(8, 8), (8, 8), (9, 8)]):

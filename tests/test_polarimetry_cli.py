@@ -56,8 +56,27 @@ def test_raw_mosaic_with_mask(tmp_path):
     np.testing.assert_allclose(data["stokes"], s, atol=1.5)  # raw was rounded to integers
     m, block, grown = data["mask"], np.zeros((20, 24), bool), np.zeros((20, 24), bool)
     block[5:15, 6:18], grown[4:16, 5:19] = True, True
-    assert m[6:14, 7:17].all() and not m[~grown].any()  # opening may round the corners
+    assert m[6:14, 7:17].all() and not m[~grown].any()
     assert (m & block).sum() / (m | block).sum() > 0.85
+
+
+def test_mask_level_moves_the_cut(tmp_path):
+    """``--mask-level``: a ring at 0.36–0.5 of the block's contrast (the background
+    varies by 100) is the object's at the default cut (0.3) and the room's at 0.6."""
+    s = _stokes(20, 24)
+    s[4:16, 5:19, 0] += 300.0  # the ring (and what lies inside it)
+    s[5:15, 6:18, 0] += 400.0  # the block
+    quad = np.deg2rad([0, 45, 90, 135])
+    raw = np.round(mosaic(polarizer_images_from_stokes(s, quad))).astype(np.uint16)
+    cv2.imwrite(str(tmp_path / "raw.png"), raw)
+    argv = ["polarimetry", str(tmp_path / "raw.png"), "--mask", "hot"]
+    assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "b"), "--mask-level", "0.6"]) == 0
+    low, high = (np.load(tmp_path / k / "stokes.npz")["mask"] for k in "ab")
+    ring, block = np.zeros((20, 24), bool), np.zeros((20, 24), bool)
+    ring[4:16, 5:19], block[5:15, 6:18] = True, True
+    np.testing.assert_array_equal(low, ring)
+    np.testing.assert_array_equal(high, block)
 
 
 def test_errors_name_the_file_or_option(tmp_path, capsys):

@@ -30,6 +30,7 @@ from tpmvs.polarimetry import (
     thermal_mask,
 )
 from tpmvs.polarimetry.legend import polarization_legend
+from tpmvs.polarimetry.mask import DEFAULT_LEVEL
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -90,9 +91,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--mask",
         choices=("none", "hot", "cold"),
         default="none",
-        help="object mask on s0 (tpmvs.polarimetry.thermal_mask: a cut at 0.3 of the way from the "
-        "background's level to the object's): object hotter or colder than background "
-        "(default: none)",
+        help="object mask on s0 (tpmvs.polarimetry.thermal_mask: a cut at --mask-level of the "
+        "way from the background's level to the object's): object hotter or colder than "
+        "background (default: none)",
+    )
+    p.add_argument(
+        "--mask-level",
+        type=float,
+        default=DEFAULT_LEVEL,
+        help=f"where --mask cuts between background (0) and object (1) (default: "
+        f"{DEFAULT_LEVEL:g}, for an object that darkens at its edge; 0.5 for one as bright at "
+        "its edge as in its middle); capture.json's <camera>.mask_level does the same for "
+        "tpmvs ingest",
     )
     p.set_defaults(func=run)
 
@@ -157,6 +167,8 @@ def _load(args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _check_args(args: argparse.Namespace) -> None:
+    if not 0 < args.mask_level < 1:
+        raise InputError("--mask-level", f"must lie in (0, 1), got {args.mask_level:g}")
     if args.dolp_max is not None and not 0 < args.dolp_max <= 1:
         raise InputError("--dolp-max", f"must be a DoLP in (0, 1], got {args.dolp_max}")
     if args.out.exists() and not args.out.is_dir():
@@ -168,7 +180,8 @@ def run(args: argparse.Namespace) -> int:
     images, angles = _load(args)
     s = stokes_from_polarizer_images(images, angles, args.extinction_ratio)
     a, d = aolp(s), dolp(s)
-    mask = None if args.mask == "none" else thermal_mask(s[..., 0], args.mask == "hot")
+    hot = args.mask == "hot"
+    mask = None if args.mask == "none" else thermal_mask(s[..., 0], hot, level=args.mask_level)
     if mask is not None and not mask.any():
         other = "cold" if args.mask == "hot" else "hot"
         raise InputError(
