@@ -187,6 +187,22 @@ def test_mask_level_of_capture_json(ingested, tmp_path):
     assert not (low & ~half & ~ring).any()
 
 
+def test_an_empty_mask_names_the_view_or_the_file(ingested, tmp_path):
+    """A view whose s0 shows nothing (a lens cap: noise only) and a user mask with no
+    object pixel each stop the ingest with a message that says where."""
+    from tpmvs.capture.preprocess import view_mask
+
+    cap = shutil.copytree(ingested[0], tmp_path / "cap")
+    capture = load_capture(cap)
+    same = lambda img, nearest=False: img  # noqa: E731 (no distortion)
+    noise = np.random.default_rng(0).normal(400.0, 3.0, (256, 320))
+    with pytest.raises(SceneError, match=r"views/000.*empty: no warmer object.*mask_thermal\.png"):
+        view_mask(capture, 0, "thermal", noise, same)
+    cv2.imwrite(str(cap / "views" / "000" / "mask_thermal.png"), np.zeros((256, 320), np.uint8))
+    with pytest.raises(SceneError, match=r"mask_thermal\.png.*empty"):
+        view_mask(capture, 0, "thermal", noise, same)
+
+
 def test_calibrate_cli_writes_calibration(ingested, tmp_path, capsys):
     out = tmp_path / "cal.json"
     assert main(["calibrate", str(ingested[0]), "--out", str(out)]) == 0

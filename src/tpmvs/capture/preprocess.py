@@ -216,11 +216,11 @@ def view_mask(
     from tpmvs.polarimetry import thermal_mask
 
     user = capture.view_dir(i) / f"mask_{camera}.png"
+    spec = getattr(capture, camera)
     if user.is_file():
         raw = cv2.imread(str(user), cv2.IMREAD_GRAYSCALE)
         if raw is None:
             raise SceneError(user, "not a readable PNG mask")
-        spec = getattr(capture, camera)
         if spec is not None and spec.kind == "mosaic" and raw.shape != s0.shape:
             raw = raw[::2, ::2]  # a mask drawn on the raw frame
         if raw.shape != s0.shape:
@@ -228,14 +228,19 @@ def view_mask(
                 user, f"size {raw.shape[::-1]} differs from the images' {s0.shape[::-1]}"
             )
         m = undistort((raw > 127).astype(np.float32), nearest=True) > 0.5
-        where = user
-    else:
-        spec = getattr(capture, camera)
-        brighter = capture.meta.get(camera, {}).get("object_brighter", True)
-        valid = undistort(np.ones_like(s0), nearest=True) > 0.5
-        fill = np.where(valid, s0, np.median(s0[valid]))
-        m = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level) & valid
-        where = capture.view_dir(i)
+        if not m.any():
+            raise SceneError(user, f"the {camera} mask of view {i} is empty")
+        return m
+    brighter = capture.meta.get(camera, {}).get("object_brighter", True)
+    valid = undistort(np.ones_like(s0), nearest=True) > 0.5
+    fill = np.where(valid, s0, np.median(s0[valid]))
+    m = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level) & valid
     if not m.any():
-        raise SceneError(where, f"the {camera} mask of view {i} is empty")
+        side = "warmer" if brighter else "colder"
+        raise SceneError(
+            capture.view_dir(i),
+            f"the {camera} mask of view {i} is empty: no {side} object stands out of the "
+            f"background in s0 (capture.json's {camera}.object_brighter says which; or "
+            f"give {user.name})",
+        )
     return m

@@ -54,17 +54,18 @@ used, so a gradient of 10 K along the object does not count against it. Below th
 the mask is empty."""
 
 
-def _levels(s0: np.ndarray, object_hotter: bool) -> tuple[float, float, float]:
-    """Background level, object level, and the background class's spread."""
+def _levels(s0: np.ndarray, object_hotter: bool) -> tuple[float, float, float, float]:
+    """Background level, object level, the background class's spread, and Otsu's
+    threshold itself."""
     from skimage.filters import threshold_otsu
 
     if np.ptp(s0) == 0:
         raise InputError("s0", "is constant: no threshold separates object and background")
-    t = threshold_otsu(s0)
+    t = float(threshold_otsu(s0))
     hi, lo = s0[s0 > t], s0[s0 <= t]
     mh, ml = float(np.median(hi)), float(np.median(lo))
     b, o, room = (ml, mh, lo) if object_hotter else (mh, ml, hi)
-    return b, o, float(1.4826 * np.median(np.abs(room - b)))
+    return b, o, float(1.4826 * np.median(np.abs(room - b))), t
 
 
 def contrast(s0: np.ndarray, object_hotter: bool = True) -> np.ndarray:
@@ -74,7 +75,7 @@ def contrast(s0: np.ndarray, object_hotter: bool = True) -> np.ndarray:
     colder object, ``o`` is the darker class's). Raises :class:`InputError` for a
     constant image.
     """
-    b, o, _ = _levels(np.asarray(s0, dtype=np.float64), object_hotter)
+    b, o, _, _ = _levels(np.asarray(s0, dtype=np.float64), object_hotter)
     return (s0 - b) / (o - b)
 
 
@@ -132,30 +133,24 @@ def thermal_mask(
         raise InputError("s0", f"must be a 2-D (H, W) image, got shape {img.shape}")
     if not np.all(np.isfinite(img)):
         raise InputError("s0", f"has {int((~np.isfinite(img)).sum())} non-finite pixel(s)")
-    if isinstance(keep, bool) or not isinstance(keep, (int, np.integer)) or keep < 1:
-        raise InputError("keep", f"must be an integer ≥ 1, got {keep!r}")
-    if isinstance(radius, bool) or not isinstance(radius, (int, np.integer)) or radius < 0:
-        raise InputError("radius", f"must be an integer ≥ 0, got {radius!r}")
-    if max_hole is not None and (
-        isinstance(max_hole, bool) or not isinstance(max_hole, (int, np.integer)) or max_hole < 0
-    ):
-        raise InputError("max_hole", f"must be an integer ≥ 0 or None, got {max_hole!r}")
+    for name, v, lo in (("keep", keep, 1), ("radius", radius, 0), ("max_hole", max_hole, 0)):
+        if name == "max_hole" and v is None:
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+            none = " or None" if name == "max_hole" else ""
+            raise InputError(name, f"must be an integer ≥ {lo}{none}, got {v!r}")
     if level != "otsu" and (
         isinstance(level, (bool, str)) or not isinstance(level, (int, float)) or not 0 < level < 1
     ):
         raise InputError("level", f"must lie in (0, 1) or be 'otsu', got {level!r}")
-    b, o, spread = _levels(img, object_hotter)
+    b, o, spread, t = _levels(img, object_hotter)
     if abs(o - b) < MIN_SEPARATION * spread:
         m = np.zeros(img.shape, bool)  # nothing stands out of the background
         return _torch_like(m, s0)
-    c = (img - b) / (o - b)
     if level == "otsu":
-        from skimage.filters import threshold_otsu
-
-        t = threshold_otsu(img)
         m = img > t if object_hotter else img <= t
     else:
-        m = c > level
+        m = (img - b) / (o - b) > level
     if radius > 0:
         m = ndimage.binary_opening(m, _disk(radius))
         m = ndimage.binary_closing(m, _disk(radius), border_value=0)
