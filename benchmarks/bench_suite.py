@@ -126,8 +126,10 @@ def scene_for(
 
 
 MASK_RULES = {
-    "thermal": {},  # tpmvs.polarimetry.thermal_mask's defaults, as `tpmvs ingest` uses them
-    "otsu": {"level": "otsu", "radius": 2, "max_hole": None},  # its defaults until 2026-12-21
+    # tpmvs.polarimetry.thermal_mask's defaults on the Stokes image, as `tpmvs ingest` does
+    "thermal": {"stokes": True},
+    "s0": {"stokes": False},  # the same cut from s0 alone (its edge not refined)
+    "otsu": {"stokes": False, "level": "otsu", "radius": 2, "max_hole": None},  # until 2026-12-21
 }
 
 
@@ -146,13 +148,13 @@ def _mask_choice(text: str) -> str:
 
 
 def masked_scene(scene_dir: Path, masks: str) -> Path:
-    """The scene with its masks as a capture would make them from s0.
+    """The scene with its masks as a capture would make them from its thermal images.
 
     ``masks`` is a key of ``MASK_RULES``, or ``"level=X"`` (the default rule cut at
-    X), or ``"gt"`` (the simulator's own masks: the scene as it is). The copy sits
-    beside the scene as ``<scene>_m<masks>``, with the rule it was made by in
-    ``mask_rule.json`` (made again when the rule has changed). The ground truth is
-    unchanged, so the evaluation is the same."""
+    X, on the Stokes image), or ``"gt"`` (the simulator's own masks: the scene as it
+    is). The copy sits beside the scene as ``<scene>_m<masks>``, with the rule it was
+    made by in ``mask_rule.json`` (made again when the rule has changed). The ground
+    truth is unchanged, so the evaluation is the same."""
     import shutil
 
     import cv2
@@ -162,8 +164,16 @@ def masked_scene(scene_dir: Path, masks: str) -> Path:
 
     if masks == "gt":
         return scene_dir
-    rule = MASK_RULES.get(masks) if not masks.startswith("level=") else {"level": float(masks[6:])}
-    made_by = {"rule": rule, "default_level": M.DEFAULT_LEVEL, "min_separation": M.MIN_SEPARATION}
+    if masks.startswith("level="):
+        rule = {"stokes": True, "level": float(masks[6:])}
+    else:
+        rule = dict(MASK_RULES[masks])
+    made_by = {
+        "rule": rule,
+        **{k: getattr(M, k) for k in ("DEFAULT_LEVEL", "MIN_SEPARATION", "EDGE_COVERAGE")},
+        **{k: getattr(M, k) for k in ("EMISSIVITY_FLOOR", "FIT_WINDOW", "MAX_FIT_RESIDUAL")},
+    }
+    kwargs = {k: v for k, v in rule.items() if k != "stokes"}
     folder = scene_dir.parent / f"{scene_dir.name}_m{masks}"
     stamp = folder / "mask_rule.json"
     if stamp.is_file() and json.loads(stamp.read_text()) == made_by:
@@ -176,7 +186,7 @@ def masked_scene(scene_dir: Path, masks: str) -> Path:
     if len(files) != th.n_views:
         raise SystemExit(f"{scene_dir}: {len(files)} mask files for {th.n_views} views")
     for f, s in zip(files, np.asarray(th.stokes)):
-        m = M.thermal_mask(s[..., 0], **rule)
+        m = M.thermal_mask(s if rule["stokes"] else s[..., 0], **kwargs)
         cv2.imwrite(str(f), np.where(m, 255, 0).astype(np.uint8))
     (tmp / "mask_rule.json").write_text(json.dumps(made_by))
     shutil.rmtree(folder, ignore_errors=True)

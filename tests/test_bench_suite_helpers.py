@@ -58,9 +58,10 @@ if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
 
 
-def test_masked_scene_thresholds_s0_and_keeps_the_truth(tmp_path):
-    """``--masks``: the copy's masks are ``thermal_mask`` of each view's s0, the
-    ground truth is the scene's, and a changed rule makes the copy again."""
+def test_masked_scene_thresholds_the_images_and_keeps_the_truth(tmp_path):
+    """``--masks``: the copy's masks are ``thermal_mask`` of each view's Stokes image
+    (``s0``: of its s0), the ground truth is the scene's, and a changed rule makes
+    the copy again."""
     import numpy as np
 
     from tpmvs.data.io import load_scene
@@ -74,8 +75,10 @@ def test_masked_scene_thresholds_s0_and_keeps_the_truth(tmp_path):
     got = masked_scene(scene, "level=0.5")
     a, b = load_scene(scene).thermal, load_scene(got).thermal
     for i in range(2):
-        np.testing.assert_array_equal(b.masks[i], thermal_mask(a.stokes[i][..., 0], level=0.5))
+        np.testing.assert_array_equal(b.masks[i], thermal_mask(a.stokes[i], level=0.5))
         np.testing.assert_array_equal(b.stokes[i], a.stokes[i])
+    cut = load_scene(masked_scene(scene, "s0")).thermal.masks
+    np.testing.assert_array_equal(cut, [thermal_mask(a.stokes[i][..., 0]) for i in range(2)])
     assert (got / "gt" / "mesh.ply").read_bytes() == (scene / "gt" / "mesh.ply").read_bytes()
     otsu = masked_scene(scene, "otsu")
     assert not np.array_equal(load_scene(otsu).thermal.masks, b.masks)

@@ -195,7 +195,8 @@ def test_an_empty_mask_names_the_view_or_the_file(ingested, tmp_path):
     cap = shutil.copytree(ingested[0], tmp_path / "cap")
     capture = load_capture(cap)
     same = lambda img, nearest=False: img  # noqa: E731 (no distortion)
-    noise = np.random.default_rng(0).normal(400.0, 3.0, (256, 320))
+    noise = np.random.default_rng(0).normal(0.0, 3.0, (256, 320, 3))
+    noise[..., 0] += 400.0  # a lens cap: the room's level, unpolarized, and noise
     with pytest.raises(SceneError, match=r"views/000.*empty: no warmer object.*mask_thermal\.png"):
         view_mask(capture, 0, "thermal", noise, same)
     cv2.imwrite(str(cap / "views" / "000" / "mask_thermal.png"), np.zeros((256, 320), np.uint8))

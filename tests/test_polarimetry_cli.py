@@ -61,11 +61,15 @@ def test_raw_mosaic_with_mask(tmp_path):
 
 
 def test_mask_level_moves_the_cut(tmp_path):
-    """``--mask-level``: a ring at 0.36–0.5 of the block's contrast (the background
-    varies by 100) is the object's at the default cut (0.3) and the room's at 0.6."""
-    s = _stokes(20, 24)
-    s[4:16, 5:19, 0] += 300.0  # the ring (and what lies inside it)
-    s[5:15, 6:18, 0] += 400.0  # the block
+    """``--mask-level``: a 3-px ring at 0.41–0.44 of the block's contrast (an
+    unpolarized scene whose room varies by 20) is the object's at the default cut
+    (0.3) and the room's at 0.6. At 0.6 the ring's pixels beside the block are edge
+    pixels covered under ``EDGE_COVERAGE`` (their excess over the block's), so the
+    edge rule leaves them out too."""
+    s = np.zeros((22, 26, 3))
+    s[..., 0] = RNG.uniform(140, 160, (22, 26))
+    s[3:19, 4:22, 0] += 300.0  # the ring (and what lies inside it)
+    s[6:16, 7:19, 0] += 400.0  # the block
     quad = np.deg2rad([0, 45, 90, 135])
     raw = np.round(mosaic(polarizer_images_from_stokes(s, quad))).astype(np.uint16)
     cv2.imwrite(str(tmp_path / "raw.png"), raw)
@@ -73,8 +77,8 @@ def test_mask_level_moves_the_cut(tmp_path):
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
     assert main([*argv, "--out", str(tmp_path / "b"), "--mask-level", "0.6"]) == 0
     low, high = (np.load(tmp_path / k / "stokes.npz")["mask"] for k in "ab")
-    ring, block = np.zeros((20, 24), bool), np.zeros((20, 24), bool)
-    ring[4:16, 5:19], block[5:15, 6:18] = True, True
+    ring, block = np.zeros((22, 26), bool), np.zeros((22, 26), bool)
+    ring[3:19, 4:22], block[6:16, 7:19] = True, True
     np.testing.assert_array_equal(low, ring)
     np.testing.assert_array_equal(high, block)
 

@@ -122,7 +122,7 @@ def _modality_arrays(capture: Capture, rig: RigCalibration, name: str) -> tuple[
             raw, angles = P.visible_images(capture, i, (cal.width, cal.height))
         stokes, ideal = P.correct_extinction(raw, angles, spec)
         stokes, ideal = und(stokes), und(ideal)
-        masks.append(P.view_mask(capture, i, name, stokes[..., 0], und))
+        masks.append(P.view_mask(capture, i, name, stokes, und))
         imgs.append(ideal)
         stks.append(stokes)
     return np.stack(imgs), np.stack(stks), np.stack(masks), np.asarray(angles, np.float64)

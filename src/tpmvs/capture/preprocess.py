@@ -205,16 +205,20 @@ class Undistorter:
 
 
 def view_mask(
-    capture: Capture, i: int, camera: str, s0: np.ndarray, undistort: Undistorter
+    capture: Capture, i: int, camera: str, stokes: np.ndarray, undistort: Undistorter
 ) -> np.ndarray:
     """Object mask of one view: ``views/<iii>/mask_<camera>.png`` (raw geometry,
-    undistorted here) if the user gave one, else a threshold of the undistorted s0.
+    undistorted here) if the user gave one, else :func:`~tpmvs.polarimetry.thermal_mask`
+    of the undistorted ``(H, W, 3)`` Stokes image: a cut in s0 whose edge pixels the
+    thermal camera decides by their coverage, read from the emission's DoLP (the
+    visible camera's DoLP is reflection's, and its mask stays the cut).
 
     Raises:
         SceneError: naming the mask file (or view) when the mask is empty.
     """
     from tpmvs.polarimetry import thermal_mask
 
+    s0 = stokes[..., 0]
     user = capture.view_dir(i) / f"mask_{camera}.png"
     spec = getattr(capture, camera)
     if user.is_file():
@@ -233,7 +237,10 @@ def view_mask(
         return m
     brighter = capture.meta.get(camera, {}).get("object_brighter", True)
     valid = undistort(np.ones_like(s0), nearest=True) > 0.5
-    fill = np.where(valid, s0, np.median(s0[valid]))
+    # the undistortion's empty border reads as the room: no edge, no polarization
+    fill = np.where(valid[..., None], stokes, np.median(stokes[valid], axis=0))
+    if camera != "thermal":
+        fill = fill[..., 0]
     m = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level) & valid
     if not m.any():
         side = "warmer" if brighter else "colder"

@@ -91,9 +91,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--mask",
         choices=("none", "hot", "cold"),
         default="none",
-        help="object mask on s0 (tpmvs.polarimetry.thermal_mask: a cut at --mask-level of the "
-        "way from the background's level to the object's): object hotter or colder than "
-        "background (default: none)",
+        help="object mask (tpmvs.polarimetry.thermal_mask: a cut in s0 at --mask-level of the "
+        "way from the background's level to the object's, whose edge pixels are then kept "
+        "where the object covers at least 45%% of them, read from their emission DoLP): "
+        "object hotter or colder than background (default: none)",
     )
     p.add_argument(
         "--mask-level",
@@ -181,7 +182,7 @@ def run(args: argparse.Namespace) -> int:
     s = stokes_from_polarizer_images(images, angles, args.extinction_ratio)
     a, d = aolp(s), dolp(s)
     hot = args.mask == "hot"
-    mask = None if args.mask == "none" else thermal_mask(s[..., 0], hot, level=args.mask_level)
+    mask = None if args.mask == "none" else thermal_mask(s, hot, level=args.mask_level)
     if mask is not None and not mask.any():
         other = "cold" if args.mask == "hot" else "hot"
         raise InputError(

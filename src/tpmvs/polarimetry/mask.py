@@ -94,6 +94,178 @@ def _fill_small_holes(m: np.ndarray, max_hole: int | None) -> np.ndarray:
     return m | small[holes]
 
 
+EDGE_COVERAGE = 0.45
+"""An edge pixel of a Stokes image is the object's where :func:`edge_coverage` says
+the object covers at least this share of it. Below ½ because the estimate runs low:
+the DoLP of a mixed pixel is weighted by emissivity, so the most grazing part of
+what it sees, the darkest, counts least, and the emissivity read from it is too
+high. Chosen on spot, grooved and the sphere (``docs/capture.md``)."""
+
+EMISSIVITY_FLOOR = 0.4
+""":func:`edge_coverage` reads the emissivity (relative to normal incidence) as at
+least this: past a zenith of about 83° the DoLP no longer tells the angle apart from
+noise, and a faint pixel would be read as a fully covered grazing one. So a pixel
+showing less than ``EMISSIVITY_FLOOR × EDGE_COVERAGE`` of the full contrast (18 %)
+never joins the mask."""
+
+ETA_RANGE = (1.2, 3.0)
+"""Refractive indices :func:`fit_emission` searches (0.1 apart, then 0.02 about the
+best)."""
+
+FIT_WINDOW = 15
+"""Side in pixels of the window over which :func:`fit_emission` compares a pixel with
+its neighbours."""
+
+
+MIN_FIT_PIXELS = 30
+"""Fewer interior pixels than this and :func:`edge_coverage` does not fit (the mask
+stays the cut at ``level``)."""
+
+MAX_FIT_RESIDUAL = 0.05
+"""A fit whose interior pixels stray from the emission model by more than this on
+average (relative), or whose η lands on an end of ``ETA_RANGE``, is not trusted, and
+the mask stays the cut at ``level``. Simulated captures fit to 0.002–0.026 (a hot
+spot the most); random polarization, as in a visible image, to 0.058 at η = 3."""
+
+
+def _edge(m: np.ndarray) -> np.ndarray:
+    """Pixels within one (8-connected) step of the boundary of ``m``, on both sides."""
+    k = np.ones((3, 3), bool)
+    return ndimage.binary_dilation(m, k) & ~ndimage.binary_erosion(m, k, border_value=1)
+
+
+def _relative_emissivity(dolp: np.ndarray, eta: float) -> np.ndarray:
+    """Emissivity ``ε(θ)/ε(0)`` at the zenith whose emission DoLP is ``dolp``."""
+    from tpmvs.physics.emission import emission_zenith_from_dolp
+    from tpmvs.physics.fresnel import fresnel_rp, fresnel_rs
+
+    theta = emission_zenith_from_dolp(dolp, eta)
+    eps = 1 - (fresnel_rs(theta, eta) + fresnel_rp(theta, eta)) / 2
+    eps0 = 1 - ((eta - 1) / (eta + 1)) ** 2
+    return eps / eps0
+
+
+def _box_mean(q: np.ndarray, w: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Mean of ``q`` over the pixels where ``w`` in a ``size``² window, and their count."""
+    n = ndimage.uniform_filter(w.astype(np.float64), size, mode="constant") * size * size
+    s = ndimage.uniform_filter(np.where(w, q, 0.0), size, mode="constant") * size * size
+    return s / np.maximum(n, 1e-9), n
+
+
+def fit_emission(
+    excess: np.ndarray, polarized: np.ndarray, interior: np.ndarray
+) -> tuple[float, float]:
+    """Fit the refractive index η of Kirchhoff emission to fully covered pixels.
+
+    ``excess`` is each pixel's s0 above the room's level and ``polarized`` its
+    ``|s1, s2|``; their ratio is the emission DoLP, which gives the zenith θ for an
+    η (:func:`~tpmvs.physics.emission.emission_zenith_from_dolp`), and with θ the
+    emissivity. A pixel at a steep zenith is darker than its neighbours facing the
+    camera by exactly that emissivity only under the right η, so η is the one (in
+    ``ETA_RANGE``, to 0.02) under which ``q = excess / (ε(θ)/ε(0))`` is most nearly
+    equal to its mean over the interior pixels within ``FIT_WINDOW // 2`` px. The
+    comparison is local so that a temperature gradient or a hot spot does not pull η.
+    A pixel whose DoLP exceeds what emission reaches under η, ``(η² − 1)/(η² + 1)``,
+    counts as a deviation of 1.
+
+    Args:
+        excess: ``(H, W)`` s0 minus the room's level (positive toward the object).
+        polarized: ``(H, W)`` ``|s1, s2|``.
+        interior: ``(H, W)`` bool, the pixels the object fully covers.
+
+    Returns:
+        ``(eta, residual)``: residual is the mean relative deviation of ``q`` from its
+        local mean.
+    """
+    interior = np.asarray(interior, bool) & (excess > 0)
+    dolp = np.where(interior, polarized / np.where(interior, excess, 1.0), 0.0)
+
+    def residual(eta: float) -> float:
+        q = excess / np.maximum(_relative_emissivity(dolp, eta), EMISSIVITY_FLOOR)
+        local, _ = _box_mean(q, interior, FIT_WINDOW)
+        dev = np.abs(q[interior] / local[interior] - 1)
+        # a DoLP no emission under this η reaches counts as a full miss
+        return float(np.mean(np.where(dolp[interior] > (eta**2 - 1) / (eta**2 + 1), 1.0, dev)))
+
+    lo, hi = ETA_RANGE
+    coarse = {round(e, 2): residual(e) for e in np.arange(lo, hi + 1e-9, 0.1)}
+    e0 = min(coarse, key=coarse.get)
+    fine = {
+        round(e, 2): coarse.get(round(e, 2)) or residual(e)
+        for e in np.arange(max(lo, e0 - 0.1), min(hi, e0 + 0.1) + 1e-9, 0.02)
+    }
+    eta = min(fine, key=fine.get)
+    return eta, fine[eta]
+
+
+def edge_coverage(
+    stokes: Any,
+    mask: Any,
+    object_hotter: bool = True,
+    eta: float | None = None,
+    background: float | None = None,
+) -> np.ndarray | None:
+    """Share of each pixel that the object covers, from its thermal emission.
+
+    Against a uniform, unpolarized room a pixel that sees the object over a share c
+    reads ``s0 − b = c · F · ε(θ)/ε(0)`` and ``|s1, s2| = c · F · ε(θ)/ε(0) · DoLP(θ)``:
+    the ratio of the two is the emission DoLP of the part covered, whatever c is.
+    That gives θ, hence the emissivity, hence c. ``F`` (the excess of a fully covered
+    pixel facing the camera) and η are fitted to the pixels inside ``mask`` but off
+    its edge (:func:`fit_emission`); ``F`` is then averaged locally (the interior
+    pixels within 4 px, where there are 3 or more; else the image's), so a
+    temperature gradient along the object does not bias the edge. The emissivity is
+    read as at least ``EMISSIVITY_FLOOR``.
+
+    Args:
+        stokes: ``(H, W, 3)`` linear Stokes image.
+        mask: ``(H, W)`` bool first guess of the object (the cut at a level).
+        object_hotter: the object is brighter than the room.
+        eta: the refractive index; ``None`` fits it.
+        background: the room's s0 level; ``None`` takes the median outside ``mask``.
+
+    Returns:
+        ``(H, W)`` float coverage estimate (0 in the room, about 1 on the object), or
+        ``None`` where the image cannot support it: fewer than ``MIN_FIT_PIXELS``
+        interior pixels, or no trusted fit (``MAX_FIT_RESIDUAL``).
+    """
+    st = np.asarray(stokes, np.float64)
+    m = np.asarray(mask, bool)
+    if st.ndim != 3 or st.shape[-1] != 3 or st.shape[:2] != m.shape:
+        raise InputError("stokes", f"need (H, W, 3) beside a mask {m.shape}, got {st.shape}")
+    if background is None:
+        if m.all():
+            return None
+        background = float(np.median(st[..., 0][~m]))
+    if not m.any():
+        return None
+    # work on the mask's box, grown by the widest window used (the rest is the room)
+    full = np.zeros(m.shape)
+    rows, cols = np.nonzero(m)
+    pad = FIT_WINDOW // 2 + 2
+    box = (
+        slice(max(rows.min() - pad, 0), rows.max() + pad + 1),
+        slice(max(cols.min() - pad, 0), cols.max() + pad + 1),
+    )
+    st, m = st[box], m[box]
+    excess = (st[..., 0] - background) * (1.0 if object_hotter else -1.0)
+    polarized = np.hypot(st[..., 1], st[..., 2])
+    interior = ndimage.binary_erosion(m, np.ones((3, 3), bool), border_value=0) & (excess > 0)
+    if interior.sum() < MIN_FIT_PIXELS:
+        return None
+    if eta is None:
+        eta, res = fit_emission(excess, polarized, interior)
+        if res > MAX_FIT_RESIDUAL or eta in ETA_RANGE:
+            return None
+    dolp = np.where(excess > 0, polarized / np.maximum(excess, 1e-300), 0.0)
+    rel = np.maximum(_relative_emissivity(dolp, float(eta)), EMISSIVITY_FLOOR)
+    q = excess / rel
+    f_near, n_near = _box_mean(q, interior, 9)
+    f_local = np.where(n_near >= 2.5, f_near, float(np.median(q[interior])))
+    full[box] = np.clip(excess, 0.0, None) / (f_local * rel)
+    return full
+
+
 def thermal_mask(
     s0: Any,
     object_hotter: bool = True,
@@ -101,11 +273,20 @@ def thermal_mask(
     radius: int = 0,
     keep: int = 1,
     max_hole: int | None = 2,
+    eta: float | None = None,
 ) -> Any:
     """Boolean object mask of a thermal intensity image.
 
+    Given the whole linear Stokes image, the pixels along the cut's edge are decided
+    again by the share of them the object covers, read from their emission DoLP
+    (:func:`edge_coverage`): a pixel is kept where that share is at least
+    ``EDGE_COVERAGE``. The cut at ``level`` alone cannot tell a dark pixel at a
+    smooth limb (seen at a grazing angle, mostly covered) from a pixel half over the
+    room at a sharp edge; the polarization can.
+
     Args:
-        s0: ``(H, W)`` intensity (radiance or counts), finite.
+        s0: ``(H, W)`` intensity (radiance or counts), or ``(H, W, 3)`` linear Stokes
+            ``(s0, s1, s2)`` in the same units; finite.
         object_hotter: the object is brighter than the background (default);
             ``False`` for an object colder than its surroundings.
         level: where to cut between the background's level (0) and the object's
@@ -118,6 +299,9 @@ def thermal_mask(
         keep: how many of the largest connected components to keep (≥ 1).
         max_hole: fill holes of at most this many pixels (dead pixels); ``None``
             fills every hole (also a mug handle's), 0 none.
+        eta: the object's LWIR refractive index for the edge's coverage (Stokes
+            input only); ``None`` (the default) fits it to the image
+            (:func:`fit_emission`).
 
     Returns:
         ``(H, W)`` bool mask (NumPy, or a torch bool tensor on ``s0``'s device);
@@ -129,10 +313,20 @@ def thermal_mask(
             constant image, or a parameter out of range.
     """
     img = np.asarray(s0.detach().cpu() if is_torch(s0) else s0, dtype=np.float64)
+    stokes = None
+    if img.ndim == 3 and img.shape[-1] == 3:
+        stokes, img = img, img[..., 0]
     if img.ndim != 2:
-        raise InputError("s0", f"must be a 2-D (H, W) image, got shape {img.shape}")
-    if not np.all(np.isfinite(img)):
-        raise InputError("s0", f"has {int((~np.isfinite(img)).sum())} non-finite pixel(s)")
+        raise InputError(
+            "s0", f"must be an (H, W) image or (H, W, 3) Stokes image, got shape {img.shape}"
+        )
+    bad = ~np.isfinite(stokes if stokes is not None else img)
+    if bad.any():
+        raise InputError("s0", f"has {int(bad.sum())} non-finite value(s)")
+    if eta is not None and (
+        isinstance(eta, bool) or not isinstance(eta, (int, float)) or not eta > 1
+    ):
+        raise InputError("eta", f"must be a refractive index > 1, got {eta!r}")
     for name, v, lo in (("keep", keep, 1), ("radius", radius, 0), ("max_hole", max_hole, 0)):
         if name == "max_hole" and v is None:
             continue
@@ -151,6 +345,12 @@ def thermal_mask(
         m = img > t if object_hotter else img <= t
     else:
         m = (img - b) / (o - b) > level
+    if stokes is not None:
+        cov = edge_coverage(stokes, m, object_hotter, eta=eta, background=b)
+        if cov is not None:
+            edge = _edge(m)
+            m = m.copy()
+            m[edge] = cov[edge] >= EDGE_COVERAGE
     if radius > 0:
         m = ndimage.binary_opening(m, _disk(radius))
         m = ndimage.binary_closing(m, _disk(radius), border_value=0)
