@@ -5,6 +5,7 @@ frame as the visible modality of a one-view capture, and bad input.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -296,3 +297,31 @@ def test_visible_bit_depth_mismatch_names_the_frame(synth, tmp_path):
     _one_view_capture(tmp_path / "cap", synth[0], raw)
     with pytest.raises(SceneError, match=r"000\.png.*visible\.bits"):
         ingest_capture(tmp_path / "cap", tmp_path / "scene")
+
+
+def test_thermal_masks_are_thermal_mask_of_the_stokes_images(ingested, monkeypatch, tmp_path):
+    """The thermal camera (rotating polarizer) gives ``thermal_mask`` its Stokes image,
+    so the edge is decided by coverage; told the camera is a mosaic, the same capture's
+    masks are the cut in s0 alone."""
+    import tpmvs.polarimetry as pol
+    from tpmvs.capture import preprocess
+    from tpmvs.polarimetry.mask import thermal_mask
+
+    seen = []
+
+    def spy(img, *a, **k):
+        seen.append(np.shape(img))
+        return thermal_mask(img, *a, **k)
+
+    monkeypatch.setattr(pol, "thermal_mask", spy)
+    cap = shutil.copytree(ingested[0], tmp_path / "cap")
+    capture = load_capture(cap)
+    same = lambda img, nearest=False: img  # noqa: E731 (no distortion)
+    stokes = load_scene(ingested[1]).thermal.stokes[0]
+    m = preprocess.view_mask(capture, 0, "thermal", stokes, same)
+    np.testing.assert_array_equal(m, thermal_mask(stokes, level=0.5))
+    mosaic = dataclasses.replace(capture.thermal, kind="mosaic")
+    monkeypatch.setattr(capture, "thermal", mosaic)
+    m = preprocess.view_mask(capture, 0, "thermal", stokes, same)
+    np.testing.assert_array_equal(m, thermal_mask(stokes[..., 0], level=0.5))
+    assert seen == [stokes.shape, stokes.shape[:2]]

@@ -139,3 +139,25 @@ def test_bad_raw(tmp_path, capsys, shape):
     np.save(p, np.ones(shape))
     assert main(["polarimetry", str(p), "--out", str(tmp_path / "o")]) == 1
     assert "raw" in capsys.readouterr().err
+
+
+def test_images_behind_a_polarizer_decide_the_edge_by_coverage(tmp_path):
+    """Four images behind a rotating polarizer: ``--mask hot`` is ``thermal_mask`` of
+    their Stokes image, which differs from the cut in s0 at a smooth limb."""
+    from test_thermal_mask import _emission
+    from tpmvs.polarimetry import thermal_mask
+
+    stokes, cover = _emission("sphere", eta=1.5)
+    quad = np.deg2rad([0, 45, 90, 135])
+    images = polarizer_images_from_stokes(stokes, quad)
+    paths = []
+    for k in range(4):
+        paths.append(str(tmp_path / f"{k}.npy"))
+        np.save(paths[-1], images[..., k])
+    assert main(["polarimetry", *paths, "--angles", "0", "45", "90", "135", "--mask", "hot",
+                 "--out", str(tmp_path / "o")]) == 0  # fmt: skip
+    got = np.load(tmp_path / "o" / "stokes.npz")["mask"]
+    s = np.load(tmp_path / "o" / "stokes.npz")["stokes"]
+    np.testing.assert_array_equal(got, thermal_mask(s))
+    truth = cover >= 0.5
+    assert (got != truth).sum() < (thermal_mask(s[..., 0]) != truth).sum()

@@ -209,9 +209,10 @@ def view_mask(
 ) -> np.ndarray:
     """Object mask of one view: ``views/<iii>/mask_<camera>.png`` (raw geometry,
     undistorted here) if the user gave one, else :func:`~tpmvs.polarimetry.thermal_mask`
-    of the undistorted ``(H, W, 3)`` Stokes image: a cut in s0 whose edge pixels the
-    thermal camera decides by their coverage, read from the emission's DoLP (the
-    visible camera's DoLP is reflection's, and its mask stays the cut).
+    of the undistorted ``(H, W, 3)`` Stokes image: a cut in s0 whose edge pixels a
+    thermal camera behind a rotating polarizer decides by their coverage, read from
+    the emission's DoLP. The mask stays the cut for a visible camera (its DoLP is
+    reflection's) and for a mosaic (demosaicing makes false polarization at edges).
 
     Raises:
         SceneError: naming the mask file (or view) when the mask is empty.
@@ -239,7 +240,7 @@ def view_mask(
     valid = undistort(np.ones_like(s0), nearest=True) > 0.5
     # the undistortion's empty border reads as the room: no edge, no polarization
     fill = np.where(valid[..., None], stokes, np.median(stokes[valid], axis=0))
-    if camera != "thermal":
+    if camera != "thermal" or spec is None or spec.kind == "mosaic":
         fill = fill[..., 0]
     m = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level) & valid
     if not m.any():

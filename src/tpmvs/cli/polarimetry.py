@@ -93,7 +93,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default="none",
         help="object mask (tpmvs.polarimetry.thermal_mask: a cut in s0 at --mask-level of the "
         "way from the background's level to the object's, whose edge pixels are then kept "
-        "where the object covers at least 45%% of them, read from their emission DoLP): "
+        "where the object covers at least 45%% of them, read from their emission DoLP; not "
+        "for one raw mosaic, whose demosaicing makes false polarization at edges): "
         "object hotter or colder than background (default: none)",
     )
     p.add_argument(
@@ -182,7 +183,9 @@ def run(args: argparse.Namespace) -> int:
     s = stokes_from_polarizer_images(images, angles, args.extinction_ratio)
     a, d = aolp(s), dolp(s)
     hot = args.mask == "hot"
-    mask = None if args.mask == "none" else thermal_mask(s, hot, level=args.mask_level)
+    # one raw mosaic: demosaicing makes false polarization at edges, so the cut alone
+    img = s if len(args.inputs) > 1 else s[..., 0]
+    mask = None if args.mask == "none" else thermal_mask(img, hot, level=args.mask_level)
     if mask is not None and not mask.any():
         other = "cold" if args.mask == "hot" else "hot"
         raise InputError(
