@@ -25,6 +25,7 @@ ORDER = [
     "compare",
     "capture",
     "suite",
+    "masks",
     "phase",
     "materials",
     "mosaic",

@@ -318,10 +318,27 @@ def test_thermal_masks_are_thermal_mask_of_the_stokes_images(ingested, monkeypat
     capture = load_capture(cap)
     same = lambda img, nearest=False: img  # noqa: E731 (no distortion)
     stokes = load_scene(ingested[1]).thermal.stokes[0]
-    m = preprocess.view_mask(capture, 0, "thermal", stokes, same)
-    np.testing.assert_array_equal(m, thermal_mask(stokes, level=0.5))
+    m, fit = preprocess.view_mask(capture, 0, "thermal", stokes, same)
+    want, want_fit = thermal_mask(stokes, level=0.5, return_fit=True)
+    np.testing.assert_array_equal(m, want)
+    assert fit == want_fit
     mosaic = dataclasses.replace(capture.thermal, kind="mosaic")
     monkeypatch.setattr(capture, "thermal", mosaic)
-    m = preprocess.view_mask(capture, 0, "thermal", stokes, same)
+    m, fit = preprocess.view_mask(capture, 0, "thermal", stokes, same)
     np.testing.assert_array_equal(m, thermal_mask(stokes[..., 0], level=0.5))
-    assert seen == [stokes.shape, stokes.shape[:2]]
+    assert seen == [stokes.shape, stokes.shape[:2]] and fit.reason == "s0 only"
+    # the report says how every view's edge went
+    edges = json.loads((ingested[1] / "capture" / "ingest.json").read_text())["mask_edges"]
+    th = edges["thermal"]
+    assert th["views"] == 6 and th["by_coverage"] + sum(th["not_why"].values()) == 6
+    # this capture's sphere is drawn with a uniform s0 to its edge, which no emission
+    # fits: each view says so, and keeps the cut
+    from tpmvs.cli.ingest import format_mask_edges
+
+    assert th["not_why"] == {"fit not trusted": 6}
+    assert "in 0 of 6 view(s); the cut in s0 alone in the rest: fit not trusted (6)" in (
+        format_mask_edges(th)
+    )
+    line = format_mask_edges({"views": 2, "by_coverage": 2, "not_why": {},
+                              "eta_median": 1.5, "eta_range": [1.48, 1.52]})  # fmt: skip
+    assert line.endswith("in 2 of 2 view(s), fitted eta 1.50 (1.48-1.52)")

@@ -45,6 +45,9 @@ class IngestReport:
     calibration: dict[str, Any]
     turntable: dict[str, Any] | None = None
     mask_pixels: dict[str, list[int]] = field(default_factory=dict)
+    mask_edges: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Per camera: how many views had their mask's edge decided by coverage, why the
+    others did not, and the refractive index fitted (median, range)."""
     contact_sheet: Path | None = None
 
 
@@ -105,14 +108,31 @@ def _thermal_poses(
     return compose_stereo(R, t, rig.stereo.R_s, rig.stereo.t_s)
 
 
-def _modality_arrays(capture: Capture, rig: RigCalibration, name: str) -> tuple[np.ndarray, ...]:
-    """``images (N,H,W,A)``, ``stokes (N,H,W,3)``, ``masks (N,H,W)``, ``angles (A,)``."""
+def _edge_summary(fits: list) -> dict[str, Any]:
+    """What :class:`~tpmvs.polarimetry.mask.EdgeFit` says over the views, for the report."""
+    from collections import Counter
+
+    etas = [f.eta for f in fits if f.by_coverage and f.eta is not None]
+    out: dict[str, Any] = {
+        "views": len(fits),
+        "by_coverage": sum(f.by_coverage for f in fits),
+        "not_why": dict(Counter(f.reason for f in fits if not f.by_coverage)),
+    }
+    if etas:
+        out["eta_median"] = float(np.median(etas))
+        out["eta_range"] = [float(min(etas)), float(max(etas))]
+    return out
+
+
+def _modality_arrays(capture: Capture, rig: RigCalibration, name: str) -> tuple[Any, ...]:
+    """``images (N,H,W,A)``, ``stokes (N,H,W,3)``, ``masks (N,H,W)``, ``angles (A,)``, and
+    the masks' edge summary (:func:`_edge_summary`)."""
     spec, cal = getattr(capture, name), getattr(rig, name)
     if cal is None:
         raise SceneError(capture.root / "calibration.json", f"has no {name} camera")
     und = P.Undistorter(cal.K, cal.dist, cal.width, cal.height)
     rad = P.load_radiometry(capture) if name == "thermal" else None
-    imgs, stks, masks = [], [], []
+    imgs, stks, masks, fits = [], [], [], []
     for i in tqdm(
         range(capture.n_views), desc=f"ingest {name}", unit="view", leave=False, disable=None
     ):
@@ -122,10 +142,13 @@ def _modality_arrays(capture: Capture, rig: RigCalibration, name: str) -> tuple[
             raw, angles = P.visible_images(capture, i, (cal.width, cal.height))
         stokes, ideal = P.correct_extinction(raw, angles, spec)
         stokes, ideal = und(stokes), und(ideal)
-        masks.append(P.view_mask(capture, i, name, stokes, und))
+        m, fit = P.view_mask(capture, i, name, stokes, und)
+        masks.append(m)
+        fits.append(fit)
         imgs.append(ideal)
         stks.append(stokes)
-    return np.stack(imgs), np.stack(stks), np.stack(masks), np.asarray(angles, np.float64)
+    angles = np.asarray(angles, np.float64)
+    return np.stack(imgs), np.stack(stks), np.stack(masks), angles, _edge_summary(fits)
 
 
 @locks_folder("scene_dir")
@@ -174,7 +197,7 @@ def ingest_capture(
     scale_mat = _scale_mat(capture, cams["thermal"], arrays["thermal"][2])
     mods = {}
     for n in names:
-        images, stokes, masks, angles = arrays[n]
+        images, stokes, masks, angles, _ = arrays[n]
         spec = getattr(capture, n)
         meta = {
             "image_units": spec.image_units
@@ -207,6 +230,7 @@ def ingest_capture(
             "axis_world": [0.0, 0.0, 1.0],
         }
     report.mask_pixels = {n: arrays[n][2].sum(axis=(1, 2)).astype(int).tolist() for n in names}
+    report.mask_edges = {n: arrays[n][4] for n in names}
     with staged_folder(scene_dir) as staged:  # the scene and its extras appear together
         write_scene(staged, scene)
         _write_extras(staged, report, {n: arrays[n][1:3] for n in names})

@@ -12,12 +12,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from tpmvs.capture.layout import CameraSpec, Capture, angle_frames, list_images, read_stack
 from tpmvs.errors import SceneError
+
+if TYPE_CHECKING:
+    from tpmvs.polarimetry.mask import EdgeFit
 
 
 def demosaic_frame(
@@ -206,18 +210,21 @@ class Undistorter:
 
 def view_mask(
     capture: Capture, i: int, camera: str, stokes: np.ndarray, undistort: Undistorter
-) -> np.ndarray:
+) -> tuple[np.ndarray, EdgeFit]:
     """Object mask of one view: ``views/<iii>/mask_<camera>.png`` (raw geometry,
     undistorted here) if the user gave one, else :func:`~tpmvs.polarimetry.thermal_mask`
     of the undistorted ``(H, W, 3)`` Stokes image: a cut in s0 whose edge pixels a
     thermal camera behind a rotating polarizer decides by their coverage, read from
     the emission's DoLP. The mask stays the cut for a visible camera (its DoLP is
     reflection's) and for a mosaic (demosaicing makes false polarization at edges).
+    Returns the mask and how its edge was decided (a user's mask: reason ``"user
+    mask"``).
 
     Raises:
         SceneError: naming the mask file (or view) when the mask is empty.
     """
     from tpmvs.polarimetry import thermal_mask
+    from tpmvs.polarimetry.mask import EdgeFit
 
     s0 = stokes[..., 0]
     user = capture.view_dir(i) / f"mask_{camera}.png"
@@ -235,14 +242,15 @@ def view_mask(
         m = undistort((raw > 127).astype(np.float32), nearest=True) > 0.5
         if not m.any():
             raise SceneError(user, f"the {camera} mask of view {i} is empty")
-        return m
+        return m, EdgeFit(False, "user mask")
     brighter = capture.meta.get(camera, {}).get("object_brighter", True)
     valid = undistort(np.ones_like(s0), nearest=True) > 0.5
     # the undistortion's empty border reads as the room: no edge, no polarization
     fill = np.where(valid[..., None], stokes, np.median(stokes[valid], axis=0))
     if camera != "thermal" or spec is None or spec.kind == "mosaic":
         fill = fill[..., 0]
-    m = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level) & valid
+    m, fit = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level, return_fit=True)
+    m &= valid
     if not m.any():
         side = "warmer" if brighter else "colder"
         raise SceneError(
@@ -251,4 +259,4 @@ def view_mask(
             f"background in s0 (capture.json's {camera}.object_brighter says which; or "
             f"give {user.name})",
         )
-    return m
+    return m, fit

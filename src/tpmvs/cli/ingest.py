@@ -48,6 +48,22 @@ def run(args: argparse.Namespace) -> int:
         print(f"  marker RMS {tt['rms_px']:.3f} px (one-axis fit), {tt['pnp_rms_px']:.3f} px (PnP)")
     for name, px in report.mask_pixels.items():
         print(f"{name}: {len(px)} view(s), mask pixels min {min(px)} max {max(px)}")
+        print("  " + format_mask_edges(report.mask_edges.get(name, {})))
     print(f"AoLP contact sheet: {report.contact_sheet}")
     print(f"wrote {report.scene}")
     return 0
+
+
+def format_mask_edges(e: dict) -> str:
+    """One line on how the masks' edges were decided (``IngestReport.mask_edges``)."""
+    if not e:
+        return "mask edges: not recorded"
+    line = f"mask edges by coverage (emission DoLP) in {e['by_coverage']} of {e['views']} view(s)"
+    if "eta_median" in e:
+        lo, hi = e["eta_range"]
+        line += f", fitted eta {e['eta_median']:.2f} ({lo:.2f}-{hi:.2f})"
+    if e["not_why"]:
+        line += "; the cut in s0 alone in the rest: " + ", ".join(
+            f"{k} ({v})" for k, v in sorted(e["not_why"].items())
+        )
+    return line

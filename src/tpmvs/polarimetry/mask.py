@@ -1,5 +1,6 @@
-"""Object masks from thermal intensity: a cut between the background's and the
-object's levels, then clean-up that keeps thin parts and the gaps between them.
+"""Object masks from thermal images: a cut between the background's and the object's
+levels in s0, its edge decided by coverage where the Stokes image is given, then
+clean-up that keeps thin parts and the gaps between them.
 
 A heated object against a room-temperature background is bright in s0. Otsu's
 threshold splits the image into two classes; their medians are the background's
@@ -19,6 +20,17 @@ coverage ≥ ½ in 2.9× fewer pixels than Otsu's cut with the old opening and c
 (4.8× with one ray per pixel); the level was chosen on two other objects
 (``docs/capture.md``, "Masks from the thermal image").
 
+Given the Stokes image, the pixels along the cut's edge are decided again, by the
+share of each that the object covers (:func:`edge_coverage`). The cut cannot tell a
+dark pixel the object mostly covers at a grazing angle from a pixel half over the
+room at a sharp edge; the emission's DoLP can, since it gives the zenith, hence the
+emissivity, of the part covered. η is fitted to the image (:func:`fit_emission`).
+On 10 simulated objects not tuned on (it was tuned on spot, grooved, the sphere) it errs
+in 6.6× fewer pixels than the cut with 3×3 rays, 2.7× with one ray; ``fast``
+trained on its masks reconstructs as well as on the simulator's (1.00× in the
+geometric mean). Not for a mosaic camera: demosaicing makes false polarization at
+edges (``docs/capture.md``).
+
 The clean-up no longer opens and closes the mask by default (``radius=0``):
 an opening with a disk of radius r deletes every part narrower than 2r + 1
 pixels (a rod, a fin, a bottle's neck seen far away), and a closing fills every
@@ -29,6 +41,7 @@ components are kept (a warm speck elsewhere in the room).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -128,6 +141,22 @@ the mask stays the cut at ``level``. Simulated captures fit to 0.002–0.026 (a 
 spot the most); random polarization, as in a visible image, to 0.058 at η = 3."""
 
 
+@dataclass(frozen=True)
+class EdgeFit:
+    """How :func:`thermal_mask` treated the edge of one image (``return_fit=True``).
+
+    ``by_coverage``: the edge pixels were decided by coverage; else the mask is the
+    cut, for the ``reason`` given (``"s0 only"``, ``"nothing stands out"``, ``"too few
+    interior pixels"``, ``"fit not trusted"``). ``eta`` and ``residual``: the fitted
+    refractive index and its mean deviation (:func:`fit_emission`), where one was
+    fitted; ``eta`` is the given one where it was given."""
+
+    by_coverage: bool
+    reason: str = ""
+    eta: float | None = None
+    residual: float | None = None
+
+
 def _edge(m: np.ndarray) -> np.ndarray:
     """Pixels within one (8-connected) step of the boundary of ``m``, on both sides."""
     k = np.ones((3, 3), bool)
@@ -198,6 +227,52 @@ def fit_emission(
     return eta, fine[eta]
 
 
+def _edge_coverage(
+    stokes: Any,
+    mask: Any,
+    object_hotter: bool = True,
+    eta: float | None = None,
+    background: float | None = None,
+) -> tuple[np.ndarray | None, EdgeFit]:
+    """:func:`edge_coverage`, and how it went."""
+    st = np.asarray(stokes, np.float64)
+    m = np.asarray(mask, bool)
+    if st.ndim != 3 or st.shape[-1] != 3 or st.shape[:2] != m.shape:
+        raise InputError("stokes", f"need (H, W, 3) beside a mask {m.shape}, got {st.shape}")
+    if background is None:
+        if m.all():
+            return None, EdgeFit(False, "nothing stands out")
+        background = float(np.median(st[..., 0][~m]))
+    if not m.any():
+        return None, EdgeFit(False, "nothing stands out")
+    # work on the mask's box, grown by the widest window used (the rest is the room)
+    full = np.zeros(m.shape)
+    rows, cols = np.nonzero(m)
+    pad = FIT_WINDOW // 2 + 2
+    box = (
+        slice(max(rows.min() - pad, 0), rows.max() + pad + 1),
+        slice(max(cols.min() - pad, 0), cols.max() + pad + 1),
+    )
+    st, m = st[box], m[box]
+    excess = (st[..., 0] - background) * (1.0 if object_hotter else -1.0)
+    polarized = np.hypot(st[..., 1], st[..., 2])
+    interior = ndimage.binary_erosion(m, np.ones((3, 3), bool), border_value=0) & (excess > 0)
+    if interior.sum() < MIN_FIT_PIXELS:
+        return None, EdgeFit(False, "too few interior pixels")
+    res = None
+    if eta is None:
+        eta, res = fit_emission(excess, polarized, interior)
+        if res > MAX_FIT_RESIDUAL or eta in ETA_RANGE:
+            return None, EdgeFit(False, "fit not trusted", eta, res)
+    dolp = np.where(excess > 0, polarized / np.maximum(excess, 1e-300), 0.0)
+    rel = np.maximum(_relative_emissivity(dolp, float(eta)), EMISSIVITY_FLOOR)
+    q = excess / rel
+    f_near, n_near = _box_mean(q, interior, 9)
+    f_local = np.where(n_near >= 2.5, f_near, float(np.median(q[interior])))
+    full[box] = np.clip(excess, 0.0, None) / (f_local * rel)
+    return full, EdgeFit(True, "", float(eta), res)
+
+
 def edge_coverage(
     stokes: Any,
     mask: Any,
@@ -229,41 +304,7 @@ def edge_coverage(
         ``None`` where the image cannot support it: fewer than ``MIN_FIT_PIXELS``
         interior pixels, or no trusted fit (``MAX_FIT_RESIDUAL``).
     """
-    st = np.asarray(stokes, np.float64)
-    m = np.asarray(mask, bool)
-    if st.ndim != 3 or st.shape[-1] != 3 or st.shape[:2] != m.shape:
-        raise InputError("stokes", f"need (H, W, 3) beside a mask {m.shape}, got {st.shape}")
-    if background is None:
-        if m.all():
-            return None
-        background = float(np.median(st[..., 0][~m]))
-    if not m.any():
-        return None
-    # work on the mask's box, grown by the widest window used (the rest is the room)
-    full = np.zeros(m.shape)
-    rows, cols = np.nonzero(m)
-    pad = FIT_WINDOW // 2 + 2
-    box = (
-        slice(max(rows.min() - pad, 0), rows.max() + pad + 1),
-        slice(max(cols.min() - pad, 0), cols.max() + pad + 1),
-    )
-    st, m = st[box], m[box]
-    excess = (st[..., 0] - background) * (1.0 if object_hotter else -1.0)
-    polarized = np.hypot(st[..., 1], st[..., 2])
-    interior = ndimage.binary_erosion(m, np.ones((3, 3), bool), border_value=0) & (excess > 0)
-    if interior.sum() < MIN_FIT_PIXELS:
-        return None
-    if eta is None:
-        eta, res = fit_emission(excess, polarized, interior)
-        if res > MAX_FIT_RESIDUAL or eta in ETA_RANGE:
-            return None
-    dolp = np.where(excess > 0, polarized / np.maximum(excess, 1e-300), 0.0)
-    rel = np.maximum(_relative_emissivity(dolp, float(eta)), EMISSIVITY_FLOOR)
-    q = excess / rel
-    f_near, n_near = _box_mean(q, interior, 9)
-    f_local = np.where(n_near >= 2.5, f_near, float(np.median(q[interior])))
-    full[box] = np.clip(excess, 0.0, None) / (f_local * rel)
-    return full
+    return _edge_coverage(stokes, mask, object_hotter, eta, background)[0]
 
 
 def thermal_mask(
@@ -274,6 +315,7 @@ def thermal_mask(
     keep: int = 1,
     max_hole: int | None = 2,
     eta: float | None = None,
+    return_fit: bool = False,
 ) -> Any:
     """Boolean object mask of a thermal intensity image.
 
@@ -302,11 +344,14 @@ def thermal_mask(
         eta: the object's LWIR refractive index for the edge's coverage (Stokes
             input only); ``None`` (the default) fits it to the image
             (:func:`fit_emission`).
+        return_fit: also return an :class:`EdgeFit`: whether the edge was decided
+            by coverage, and the fitted η.
 
     Returns:
         ``(H, W)`` bool mask (NumPy, or a torch bool tensor on ``s0``'s device);
         empty where no object stands out of the background (the two levels differ
         by less than ``MIN_SEPARATION`` times the background's spread, as in noise).
+        With ``return_fit``, ``(mask, EdgeFit)``.
 
     Raises:
         InputError: naming the argument for a non-2-D or non-finite image, a
@@ -338,15 +383,17 @@ def thermal_mask(
     ):
         raise InputError("level", f"must lie in (0, 1) or be 'otsu', got {level!r}")
     b, o, spread, t = _levels(img, object_hotter)
+    fit = EdgeFit(False, "s0 only")
     if abs(o - b) < MIN_SEPARATION * spread:
         m = np.zeros(img.shape, bool)  # nothing stands out of the background
-        return _torch_like(m, s0)
+        m = _torch_like(m, s0)
+        return (m, EdgeFit(False, "nothing stands out")) if return_fit else m
     if level == "otsu":
         m = img > t if object_hotter else img <= t
     else:
         m = (img - b) / (o - b) > level
     if stokes is not None:
-        cov = edge_coverage(stokes, m, object_hotter, eta=eta, background=b)
+        cov, fit = _edge_coverage(stokes, m, object_hotter, eta=eta, background=b)
         if cov is not None:
             edge = _edge(m)
             m = m.copy()
@@ -360,7 +407,8 @@ def thermal_mask(
         sizes = np.bincount(labels.ravel())[1:]
         largest = np.argsort(sizes)[::-1][:keep] + 1
         m = np.isin(labels, largest)
-    return _torch_like(m, s0)
+    m = _torch_like(m, s0)
+    return (m, fit) if return_fit else m
 
 
 def _torch_like(m: np.ndarray, like: Any) -> Any:
