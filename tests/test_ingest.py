@@ -326,7 +326,7 @@ def test_thermal_masks_are_thermal_mask_of_the_stokes_images(ingested, monkeypat
     monkeypatch.setattr(capture, "thermal", mosaic)
     m, fit = preprocess.view_mask(capture, 0, "thermal", stokes, same)
     np.testing.assert_array_equal(m, thermal_mask(stokes[..., 0], level=0.5))
-    assert seen == [stokes.shape, stokes.shape[:2]] and fit.reason == "s0 only"
+    assert seen == [stokes.shape, stokes.shape[:2]] and fit.reason == "mosaic camera"
     # the report says how every view's edge went
     edges = json.loads((ingested[1] / "capture" / "ingest.json").read_text())["mask_edges"]
     th = edges["thermal"]

@@ -60,7 +60,7 @@ def test_raw_mosaic_with_mask(tmp_path):
     assert (m & block).sum() / (m | block).sum() > 0.85
 
 
-def test_mask_level_moves_the_cut(tmp_path):
+def test_mask_level_moves_the_cut(tmp_path, capsys):
     """``--mask-level``: a 3-px ring at 0.41–0.44 of the block's contrast (an
     unpolarized scene whose room varies by 20) is the object's at the default cut
     (0.3) and the room's at 0.6. At 0.6 the ring's pixels beside the block are edge
@@ -75,6 +75,7 @@ def test_mask_level_moves_the_cut(tmp_path):
     cv2.imwrite(str(tmp_path / "raw.png"), raw)
     argv = ["polarimetry", str(tmp_path / "raw.png"), "--mask", "hot"]
     assert main([*argv, "--out", str(tmp_path / "a")]) == 0
+    assert "the cut in s0 alone (one raw mosaic" in capsys.readouterr().out
     assert main([*argv, "--out", str(tmp_path / "b"), "--mask-level", "0.6"]) == 0
     low, high = (np.load(tmp_path / k / "stokes.npz")["mask"] for k in "ab")
     ring, block = np.zeros((22, 26), bool), np.zeros((22, 26), bool)
@@ -141,7 +142,7 @@ def test_bad_raw(tmp_path, capsys, shape):
     assert "raw" in capsys.readouterr().err
 
 
-def test_images_behind_a_polarizer_decide_the_edge_by_coverage(tmp_path):
+def test_images_behind_a_polarizer_decide_the_edge_by_coverage(tmp_path, capsys):
     """Four images behind a rotating polarizer: ``--mask hot`` is ``thermal_mask`` of
     their Stokes image, which differs from the cut in s0 at a smooth limb."""
     from test_thermal_mask import _emission
@@ -156,6 +157,7 @@ def test_images_behind_a_polarizer_decide_the_edge_by_coverage(tmp_path):
         np.save(paths[-1], images[..., k])
     assert main(["polarimetry", *paths, "--angles", "0", "45", "90", "135", "--mask", "hot",
                  "--out", str(tmp_path / "o")]) == 0  # fmt: skip
+    assert "covered, read from the emission DoLP (fitted eta 1.50)" in capsys.readouterr().out
     got = np.load(tmp_path / "o" / "stokes.npz")["mask"]
     s = np.load(tmp_path / "o" / "stokes.npz")["stokes"]
     np.testing.assert_array_equal(got, thermal_mask(s))

@@ -247,9 +247,12 @@ def view_mask(
     valid = undistort(np.ones_like(s0), nearest=True) > 0.5
     # the undistortion's empty border reads as the room: no edge, no polarization
     fill = np.where(valid[..., None], stokes, np.median(stokes[valid], axis=0))
-    if camera != "thermal" or spec is None or spec.kind == "mosaic":
+    why = "visible camera" if camera != "thermal" else "mosaic camera"
+    if camera != "thermal" or spec.kind == "mosaic":
         fill = fill[..., 0]
     m, fit = thermal_mask(fill, object_hotter=brighter, level=spec.mask_level, return_fit=True)
+    if fit.reason == "s0 only":
+        fit = EdgeFit(False, why)
     m &= valid
     if not m.any():
         side = "warmer" if brighter else "colder"

@@ -30,7 +30,7 @@ from tpmvs.polarimetry import (
     thermal_mask,
 )
 from tpmvs.polarimetry.legend import polarization_legend
-from tpmvs.polarimetry.mask import DEFAULT_LEVEL
+from tpmvs.polarimetry.mask import DEFAULT_LEVEL, EDGE_COVERAGE
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -185,7 +185,9 @@ def run(args: argparse.Namespace) -> int:
     hot = args.mask == "hot"
     # one raw mosaic: demosaicing makes false polarization at edges, so the cut alone
     img = s if len(args.inputs) > 1 else s[..., 0]
-    mask = None if args.mask == "none" else thermal_mask(img, hot, level=args.mask_level)
+    mask = fit = None
+    if args.mask != "none":
+        mask, fit = thermal_mask(img, hot, level=args.mask_level, return_fit=True)
     if mask is not None and not mask.any():
         other = "cold" if args.mask == "hot" else "hot"
         raise InputError(
@@ -219,4 +221,18 @@ def run(args: argparse.Namespace) -> int:
         f"median DoLP {np.median(d[sel]):.4f}, median s0 {np.median(s[..., 0][sel]):.4g}; "
         f"DoLP {vmax:.3g} is drawn at full brightness (--dolp-max)"
     )
+    if fit is not None:
+        how = (
+            f"edge pixels kept where at least {EDGE_COVERAGE:.0%} covered, read from the "
+            f"emission DoLP (fitted eta {fit.eta:.2f})"
+            if fit.by_coverage
+            else "the cut in s0 alone ("
+            + (
+                "one raw mosaic: its demosaicing makes false polarization at edges"
+                if fit.reason == "s0 only"
+                else fit.reason
+            )
+            + ")"
+        )
+        print(f"mask.png: {int(mask.sum())} pixels; {how}")
     return 0
