@@ -336,8 +336,8 @@ def test_thermal_masks_are_thermal_mask_of_the_stokes_images(ingested, monkeypat
     from tpmvs.cli.ingest import format_mask_edges
 
     assert th["not_why"] == {"fit not trusted": 6}
-    assert "in 0 of 6 view(s); the cut in s0 alone in the rest: fit not trusted (6)" in (
-        format_mask_edges(th)
+    assert format_mask_edges(th).endswith(
+        "in 0 of 6 view(s); the others: fit not trusted (6): the cut in s0"
     )
     line = format_mask_edges({"views": 2, "by_coverage": 2, "not_why": {},
                               "eta_median": 1.5, "eta_range": [1.48, 1.52]})  # fmt: skip

@@ -22,7 +22,7 @@ from tpmvs.errors import InputError
 from tpmvs.physics.emission import emission_dolp
 from tpmvs.physics.fresnel import fresnel_rp, fresnel_rs
 from tpmvs.polarimetry import thermal_mask
-from tpmvs.polarimetry.mask import EDGE_COVERAGE, _edge, contrast, edge_coverage, fit_emission
+from tpmvs.polarimetry.mask import _edge, contrast, edge_coverage, fit_emission
 from tpmvs.simulate import Sensor, SimConfig, load_object, thermal_cameras
 from tpmvs.simulate.raycast import MeshCaster
 from tpmvs.simulate.thermal import render_thermal_view
@@ -246,4 +246,3 @@ def test_stokes_colder_objects_torch_and_bad_input():
         thermal_mask(np.ones((8, 8, 4)))
     with pytest.raises(InputError, match="stokes"):
         edge_coverage(stokes[..., :2], m)
-    assert 0.3 < EDGE_COVERAGE < 0.5

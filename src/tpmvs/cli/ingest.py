@@ -62,8 +62,9 @@ def format_mask_edges(e: dict) -> str:
     if "eta_median" in e:
         lo, hi = e["eta_range"]
         line += f", fitted eta {e['eta_median']:.2f} ({lo:.2f}-{hi:.2f})"
-    if e["not_why"]:
-        line += "; the cut in s0 alone in the rest: " + ", ".join(
-            f"{k} ({v})" for k, v in sorted(e["not_why"].items())
-        )
+    why = e["not_why"]
+    if why:
+        line += "; the others: " + ", ".join(f"{k} ({v})" for k, v in sorted(why.items()))
+        if set(why) - {"user mask"}:
+            line += ": the cut in s0" + (" where no mask was given" if "user mask" in why else "")
     return line

@@ -109,16 +109,17 @@ def _fill_small_holes(m: np.ndarray, max_hole: int | None) -> np.ndarray:
 
 EDGE_COVERAGE = 0.45
 """An edge pixel of a Stokes image is the object's where :func:`edge_coverage` says
-the object covers at least this share of it. Below ½ because the estimate runs low:
-the DoLP of a mixed pixel is weighted by emissivity, so the most grazing part of
-what it sees, the darkest, counts least, and the emissivity read from it is too
-high. Chosen on spot, grooved and the sphere (``docs/capture.md``)."""
+the object covers at least this share of it. Below ½ because the estimate runs low
+at a limb: the DoLP of a mixed pixel is weighted by emissivity, so the most grazing
+part of what it sees, the darkest, counts least, and the emissivity read from it is
+too high (on a noise-free closed-form sphere, by 0.05 of coverage near ½, for η 1.3,
+1.5 and 2). Chosen on spot, grooved and the sphere (``docs/capture.md``)."""
 
 EMISSIVITY_FLOOR = 0.4
 """:func:`edge_coverage` reads the emissivity (relative to normal incidence) as at
-least this: past a zenith of about 83° the DoLP no longer tells the angle apart from
-noise, and a faint pixel would be read as a fully covered grazing one. So a pixel
-showing less than ``EMISSIVITY_FLOOR × EDGE_COVERAGE`` of the full contrast (18 %)
+least this (a zenith of about 85° at η 1.5): that close to grazing the DoLP no
+longer tells the angle apart from noise, and a faint pixel would be read as a fully
+covered grazing one. So a pixel showing less than ``EMISSIVITY_FLOOR × EDGE_COVERAGE`` of the full contrast (18 %)
 never joins the mask."""
 
 ETA_RANGE = (1.2, 3.0)
