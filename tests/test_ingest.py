@@ -19,6 +19,7 @@ from scipy import ndimage
 from tpmvs.capture import synthetic as S
 from tpmvs.capture.ingest import ingest_capture
 from tpmvs.capture.layout import load_capture
+from tpmvs.capture.rig import load_calibration
 from tpmvs.cli.main import main
 from tpmvs.data.io import load_scene, validate_scene
 from tpmvs.errors import SceneError
@@ -342,3 +343,35 @@ def test_thermal_masks_are_thermal_mask_of_the_stokes_images(ingested, monkeypat
     line = format_mask_edges({"views": 2, "by_coverage": 2, "not_why": {},
                               "eta_median": 1.5, "eta_range": [1.48, 1.52]})  # fmt: skip
     assert line.endswith("in 2 of 2 view(s), fitted eta 1.50 (1.48-1.52)")
+
+
+def test_a_kirchhoff_sphere_is_masked_by_its_coverage(request, tmp_path_factory, tmp_path):
+    """A capture whose sphere emits as Kirchhoff says (η 1.5: darker towards the limb,
+    its DoLP the emission's), through the ingest's flat field, extinction correction,
+    the optics' blur and undistortion: every view's edge is decided by coverage, η
+    comes out, and the masks match the sphere's coverage ≥ ½ (the renderer's, carried
+    through the same undistortion) better than the cut in s0 of the same images."""
+    from tpmvs.capture.preprocess import Undistorter
+    from tpmvs.polarimetry import thermal_mask
+
+    cap, truth = S.cached_synthetic_capture(
+        _cache(request, tmp_path_factory), n_views=3, n_calib=6, n_frames=2, eta=1.5
+    )
+    cap = shutil.copytree(cap, tmp_path / "cap")
+    assert "mask_level" not in json.loads((cap / "capture.json").read_text())["thermal"]
+    report = ingest_capture(cap, tmp_path / "scene")
+    e = report.mask_edges["thermal"]
+    assert e["by_coverage"] == 3 and abs(e["eta_median"] - 1.5) <= 0.04, e
+    cal = load_calibration(cap / "calibration.json").thermal
+    und = Undistorter(cal.K, cal.dist, cal.width, cal.height)
+    th = load_scene(tmp_path / "scene").thermal
+    wrong, off = np.zeros(2, int), []
+    for i in range(3):
+        cover = und(truth["cover_thermal"][i].astype(np.float32))
+        cut, got = thermal_mask(np.asarray(th.stokes[i])[..., 0]), np.asarray(th.masks[i])
+        wrong += [(cut != (cover >= 0.5)).sum(), (got != (cover >= 0.5)).sum()]
+        off.append(np.abs(cover[got != (cover >= 0.5)] - 0.5))
+    # the cut drops limb pixels (11–17 per view here); what the edge rule gets wrong is
+    # covered within a few hundredths of the threshold
+    assert wrong[0] >= 20 and wrong[1] <= 0.8 * wrong[0], wrong
+    assert np.concatenate(off).max() <= 0.2

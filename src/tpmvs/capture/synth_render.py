@@ -117,11 +117,15 @@ def render_sphere_stokes(
     s0_object: float,
     s0_background: float,
     dolp_max: float = 0.2,
+    eta: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Stokes image of an emitting sphere (world-to-camera ``R``, ``t``).
 
     Closed-form stand-in for thermal emission: AoLP = φ (normal azimuth in the
     camera frame, SPEC §1), DoLP = ``dolp_max sin²θ``, s0 constant on the sphere.
+    With ``eta``, Kirchhoff emission in an unpolarized room instead: the excess over
+    the room falls with the emissivity, ``(s0_object − s0_background) ε(θ)/ε(0)``,
+    and its DoLP is the emission's (:func:`~tpmvs.physics.emission.emission_dolp`).
 
     Returns:
         ``(H, W, 3)`` Stokes averaged over each pixel and the ``(H, W)`` coverage
@@ -138,15 +142,18 @@ def render_sphere_stokes(
     n /= radius
     cos_t = np.clip(-(n * d).sum(-1), 0, 1)
     phi = np.arctan2(n[..., 1], n[..., 0])
-    p = dolp_max * (1 - cos_t**2)
-    st = np.stack(
-        [
-            np.full_like(p, s0_object),
-            s0_object * p * np.cos(2 * phi),
-            s0_object * p * np.sin(2 * phi),
-        ],
-        -1,
-    )
+    if eta is None:
+        p = dolp_max * (1 - cos_t**2)
+        level, polarized = np.full_like(p, s0_object), s0_object * p
+    else:
+        from tpmvs.physics.emission import emission_dolp
+        from tpmvs.physics.fresnel import fresnel_rp, fresnel_rs
+
+        theta = np.arccos(cos_t)
+        eps = 1 - (fresnel_rs(theta, eta) + fresnel_rp(theta, eta)) / 2
+        excess = (s0_object - s0_background) * eps / (1 - ((eta - 1) / (eta + 1)) ** 2)
+        level, polarized = s0_background + excess, excess * emission_dolp(theta, eta)
+    st = np.stack([level, polarized * np.cos(2 * phi), polarized * np.sin(2 * phi)], -1)
     bg = np.array([s0_background, 0.0, 0.0])
     st = np.where(hit[..., None], st, bg)
     return grid.reduce(st), grid.reduce(hit.astype(np.float64))

@@ -101,6 +101,7 @@ def make_synthetic_capture(
     n_frames: int = 3,
     seed: int = 0,
     visible_kind: str = "intensity",
+    eta: float | None = None,
 ) -> dict[str, Any]:
     """Write a synthetic capture folder and return its ground truth.
 
@@ -113,13 +114,17 @@ def make_synthetic_capture(
         visible_kind: ``"intensity"`` (grey camera, ``markers.png`` per view) or
             ``"mosaic"`` (an IMX250MZR-type camera: raw 1280×960 mosaics, 640×480
             after demosaicing; the marker view is its frame ``visible/000.png``).
+        eta: ``None``: the sphere is the closed-form stand-in (s0 uniform to its
+            edge); a refractive index: Kirchhoff emission, darker towards the limb
+            (:func:`~tpmvs.capture.synth_render.render_sphere_stokes`).
 
     Returns:
         ``K_thermal``, ``dist_thermal``, ``K_visible``, ``dist_visible``, ``R_s``,
         ``t_s``, per-view world-to-camera ``R_visible``/``t_visible``,
         ``R_thermal``/``t_thermal``, board-to-visible ``board_R``/``board_t``,
-        ``turntable_deg``, ``sphere_center``, ``sphere_radius``, ``extinction_ratio``
-        and the true per-view thermal Stokes (counts) ``stokes_thermal``.
+        ``turntable_deg``, ``sphere_center``, ``sphere_radius``, ``extinction_ratio``,
+        the true per-view thermal Stokes (counts) ``stokes_thermal`` and each raw
+        pixel's coverage by the sphere ``cover_thermal``.
     """
     root = Path(root)
     rng = np.random.default_rng(seed)
@@ -156,7 +161,7 @@ def make_synthetic_capture(
             True,
         )
     truth: dict[str, list] = {n: [] for n in ("R_visible", "t_visible", "R_thermal", "t_thermal")}
-    truth |= {"board_R": [], "board_t": [], "stokes_thermal": []}
+    truth |= {"board_R": [], "board_t": [], "stokes_thermal": [], "cover_thermal": []}
     angles = [0, 45, 90, 135]
     for i in range(n_views):
         Ri = R0 @ Rotation.from_euler("z", 360.0 * i / n_views, degrees=True).as_matrix()
@@ -167,8 +172,11 @@ def make_synthetic_capture(
         img = render_texture(gv, mtex[0], mtex[1], PPM, Ri @ R_wb, Ri @ o_b + t0, outside=0.45)
         name = "visible/000.png" if mos else "markers.png"
         _save(root / f"views/{i:03d}/{name}", _finish(25 + 210 * img, rng, 2.0), False, mos)
-        stokes, _ = render_sphere_stokes(gt, Rt, tt, SPHERE[0], SPHERE[1], 3000.0, 400.0)
+        stokes, cover = render_sphere_stokes(
+            gt, Rt, tt, SPHERE[0], SPHERE[1], 3000.0, 400.0, eta=eta
+        )
         truth["stokes_thermal"].append(stokes)
+        truth["cover_thermal"].append(cover)
         for a in angles:
             # optics blur the scene; offset and gain are the sensor's, per pixel
             optical = cv2.GaussianBlur(_partial_polarizer(stokes, np.deg2rad(a), er), (0, 0), 0.5)
@@ -189,15 +197,16 @@ def make_synthetic_capture(
             "extinction_ratio": er,
             "image_units": "counts",
             "calibration_board": THERMAL_BOARD.to_dict(),
-            # the stand-in sphere's s0 is uniform out to its edge (no Fresnel limb), so
-            # a pixel's contrast is its coverage, and half-covered pixels read 0.5
-            "mask_level": 0.5,
         },
         "visible": {"kind": visible_kind, "calibration_board": VISIBLE_BOARD.to_dict(), "bits": 8},
         "stereo_board": THERMAL_BOARD.to_dict(),
         "markers": MARKERS.__dict__,
         "poses": "aruco",
     }
+    if eta is None:
+        # the stand-in sphere's s0 is uniform out to its edge (no Fresnel limb), so a
+        # pixel's contrast is its coverage, and half-covered pixels read 0.5
+        meta["thermal"]["mask_level"] = 0.5
     (root / "capture.json").write_text(json.dumps(meta, indent=2))
     out = {k: np.asarray(v) for k, v in truth.items()}
     out |= {
@@ -213,7 +222,7 @@ def make_synthetic_capture(
     small = {
         k: v.tolist() if isinstance(v, np.ndarray) else v
         for k, v in out.items()
-        if k != "stokes_thermal"
+        if k not in ("stokes_thermal", "cover_thermal")
     }
     (root / "truth.json").write_text(json.dumps(small, indent=1))
     return out
