@@ -162,4 +162,11 @@ def test_images_behind_a_polarizer_decide_the_edge_by_coverage(tmp_path, capsys)
     s = np.load(tmp_path / "o" / "stokes.npz")["stokes"]
     np.testing.assert_array_equal(got, thermal_mask(s))
     truth = cover >= 0.5
-    assert (got != truth).sum() < (thermal_mask(s[..., 0]) != truth).sum()
+    cut = thermal_mask(s[..., 0])
+    assert (got != truth).sum() < (cut != truth).sum()
+    # mask_edge.png: green where the edge rule added to the cut, red where it took away
+    rgb = cv2.cvtColor(cv2.imread(str(tmp_path / "o" / "mask_edge.png")), cv2.COLOR_BGR2RGB)
+    green, red = (rgb == (40, 220, 40)).all(-1), (rgb == (230, 40, 40)).all(-1)
+    np.testing.assert_array_equal(green, got & ~cut)
+    np.testing.assert_array_equal(red, cut & ~got)
+    assert green.sum() > 10  # the sphere's dark limb pixels come back

@@ -209,6 +209,9 @@ def run(args: argparse.Namespace) -> int:
     if mask is not None:
         save_png(out / "mask.png", mask.astype(np.uint8) * 255)
         extra["mask"] = mask
+        if fit.by_coverage:  # what deciding the edge by coverage changed against the cut
+            cut = thermal_mask(s[..., 0], hot, level=args.mask_level)
+            save_png(out / "mask_edge.png", mask_edge_rgb(mask, cut))
     atomic_save_npz(
         out / "stokes.npz", stokes=s.astype(np.float32), angles_deg=np.rad2deg(angles), **extra
     )
@@ -235,4 +238,19 @@ def run(args: argparse.Namespace) -> int:
             + ")"
         )
         print(f"mask.png: {int(mask.sum())} pixels; {how}")
+        if fit.by_coverage:
+            print(
+                "mask_edge.png: grey the mask, green the pixels the edge rule added to the "
+                "cut in s0, red those it took away"
+            )
     return 0
+
+
+def mask_edge_rgb(mask: np.ndarray, cut: np.ndarray) -> np.ndarray:
+    """``(H, W, 3)`` uint8: ``mask`` grey, pixels in ``mask`` but not in ``cut`` green,
+    pixels in ``cut`` but not in ``mask`` red, the rest black."""
+    rgb = np.zeros((*mask.shape, 3), np.uint8)
+    rgb[mask & cut] = (160, 160, 160)
+    rgb[mask & ~cut] = (40, 220, 40)
+    rgb[cut & ~mask] = (230, 40, 40)
+    return rgb

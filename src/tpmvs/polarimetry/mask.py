@@ -119,8 +119,8 @@ EMISSIVITY_FLOOR = 0.4
 """:func:`edge_coverage` reads the emissivity (relative to normal incidence) as at
 least this (a zenith of about 85° at η 1.5): that close to grazing the DoLP no
 longer tells the angle apart from noise, and a faint pixel would be read as a fully
-covered grazing one. So a pixel showing less than ``EMISSIVITY_FLOOR × EDGE_COVERAGE`` of the full contrast (18 %)
-never joins the mask."""
+covered grazing one. So a pixel showing less than ``EMISSIVITY_FLOOR × EDGE_COVERAGE``
+of the full contrast (18 %) never joins the mask."""
 
 ETA_RANGE = (1.2, 3.0)
 """Refractive indices :func:`fit_emission` searches (0.1 apart, then 0.02 about the
