@@ -11,6 +11,7 @@ cached under ``--cache``) for ``--objects``, plus any scene folders in ``--scene
     python benchmarks/bench_masks.py --subpixels 1 --out /tmp/masks/ss1.md
     tpmvs simulate sphere /tmp/v/eta2 --views 6 --subpixels 3 --eta 2.0
     python benchmarks/bench_masks.py --objects --scenes /tmp/v/eta2 --out /tmp/masks/v.md
+    python benchmarks/bench_masks.py --blur 0.5 --objects spot vase --out /tmp/masks/b.md
 
 Mixed pixels need ``--subpixels 3`` (3×3 rays per pixel, like a lens's blur); with one
 ray a pixel is all object or all room and only the limb's darkening is tested.
@@ -30,8 +31,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_suite import MESHES, all_objects, scene_for, source
 
 
-def measure(scene: Path) -> dict:
-    """Wrong pixels of both rules on one scene, the fitted η and the cost per view."""
+def measure(scene: Path, blur: float = 0.0) -> dict:
+    """Wrong pixels of both rules on one scene, the fitted η and the cost per view;
+    ``blur`` > 0: a Gaussian of that σ (pixels) on the Stokes images first, as a
+    lens wider than the pixel would blur them (the masks to match are unchanged)."""
     from scipy import ndimage
 
     from tpmvs.data.io import load_scene
@@ -41,6 +44,8 @@ def measure(scene: Path) -> dict:
     th = load_scene(scene, modalities=("thermal",)).thermal
     truth = np.asarray(th.masks, bool)
     stokes = np.asarray(th.stokes, np.float64)
+    if blur > 0:
+        stokes = ndimage.gaussian_filter(stokes, (0, blur, blur, 0))
     s0 = stokes[..., 0]
     hot = bool(np.median(s0[truth]) > np.median(s0[~truth]))
     row = {"scene": scene.name, "views": len(truth), "pixels": int(truth.sum())}
@@ -108,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         default=["spot", "grooved", "sphere"],
         help="objects the rule was tuned on (marked, left out of the total)",
     )
+    ap.add_argument("--blur", type=float, default=0.0, help="Gaussian σ (px) on the images")
     ap.add_argument("--out", type=Path, required=True, help="Markdown table to write")
     args = ap.parse_args(argv)
     objects = all_objects() if args.objects is None else args.objects
@@ -121,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         scenes.append(scene_for(name, src, args.cache, *tag))
     rows = []
     for scene in [*scenes, *args.scenes]:
-        rows.append(measure(scene))
+        rows.append(measure(scene, args.blur))
         r = rows[-1]
         print(f"{r['scene']}: cut {r['cut']}, edge {r['edge']}, eta {r['eta']:.2f}", flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
