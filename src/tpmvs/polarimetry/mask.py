@@ -318,7 +318,7 @@ def thermal_mask(
     eta: float | None = None,
     return_fit: bool = False,
 ) -> Any:
-    """Boolean object mask of a thermal intensity image.
+    """Boolean object mask of a thermal image: its intensity, or its Stokes image.
 
     Given the whole linear Stokes image, the pixels along the cut's edge are decided
     again by the share of them the object covers, read from their emission DoLP
