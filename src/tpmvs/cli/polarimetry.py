@@ -95,7 +95,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "way from the background's level to the object's, whose edge pixels are then kept "
         "where the object covers at least 45%% of them, read from their emission DoLP; not "
         "for one raw mosaic, whose demosaicing makes false polarization at edges): "
-        "object hotter or colder than background (default: none)",
+        "object hotter or colder than background; writes mask.png, and mask_edge.png "
+        "showing what the edge rule changed (default: none)",
     )
     p.add_argument(
         "--mask-level",
