@@ -147,10 +147,10 @@ def render_sphere_stokes(
         level, polarized = np.full_like(p, s0_object), s0_object * p
     else:
         from tpmvs.physics.emission import emission_dolp
-        from tpmvs.physics.fresnel import fresnel_rp, fresnel_rs
+        from tpmvs.physics.mueller import emission_mueller
 
         theta = np.arccos(cos_t)
-        eps = 1 - (fresnel_rs(theta, eta) + fresnel_rp(theta, eta)) / 2
+        eps = emission_mueller(theta, eta)[..., 0, 0]
         excess = (s0_object - s0_background) * eps / (1 - ((eta - 1) / (eta + 1)) ** 2)
         level, polarized = s0_background + excess, excess * emission_dolp(theta, eta)
     st = np.stack([level, polarized * np.cos(2 * phi), polarized * np.sin(2 * phi)], -1)

@@ -167,12 +167,10 @@ def _edge(m: np.ndarray) -> np.ndarray:
 def _relative_emissivity(dolp: np.ndarray, eta: float) -> np.ndarray:
     """Emissivity ``ε(θ)/ε(0)`` at the zenith whose emission DoLP is ``dolp``."""
     from tpmvs.physics.emission import emission_zenith_from_dolp
-    from tpmvs.physics.fresnel import fresnel_rp, fresnel_rs
+    from tpmvs.physics.mueller import emission_mueller
 
-    theta = emission_zenith_from_dolp(dolp, eta)
-    eps = 1 - (fresnel_rs(theta, eta) + fresnel_rp(theta, eta)) / 2
-    eps0 = 1 - ((eta - 1) / (eta + 1)) ** 2
-    return eps / eps0
+    eps = emission_mueller(emission_zenith_from_dolp(dolp, eta), eta)[..., 0, 0]
+    return eps / (1 - ((eta - 1) / (eta + 1)) ** 2)
 
 
 def _box_mean(q: np.ndarray, w: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
