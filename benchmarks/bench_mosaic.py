@@ -4,13 +4,14 @@
     python benchmarks/bench_mosaic.py table NAME=SCENE:RUN ...
 
 ``aolp``: simulates (in memory, noise-free unless ``--netd``) the object seen by the
-rotating polarizer (320×256) and by mosaic sensors (640×512 and 320×256 raw, superpixel and bilinear
-demosaicing), and prints the AoLP error against the azimuth φ of the ground-truth
-normals, near edges and in the interior. Edges: object pixels within 2 px (pixels of
-a 320-wide image) of the silhouette or of a normal discontinuity (neighbouring GT normals
-more than 30° apart: occluding contours inside the silhouette, creases). Only pixels
-with zenith θ > 20° count (below, φ hardly changes the signal). ``--noisy`` adds the
-same numbers for scene folders on disk (their stored, noisy images).
+rotating polarizer (320×256) and by mosaic sensors (640×512 and 320×256 raw; superpixel,
+centred and bilinear demosaicing), and prints the AoLP error against the azimuth φ of
+the ground-truth normals, near edges and in the interior. Edges: object pixels within 2
+px (pixels of a 320-wide image) of the silhouette or of a normal discontinuity
+(neighbouring GT normals more than 30° apart: occluding contours inside the silhouette,
+creases). Only pixels with zenith θ > 20° count (below, φ hardly changes the signal).
+``--noisy`` adds the same numbers for scene folders on disk (their stored, noisy
+images).
 
 ``table``: Chamfer and normal error of reconstructions (``RUN/metrics.json`` from
 ``tpmvs evaluate``) beside the scene's AoLP errors, one row per ``NAME``.
@@ -41,8 +42,10 @@ SETUPS = {  # name: (raw sensor W, H, mosaic, demosaic, frames averaged)
         "superpixel",
         4,
     ),
+    "mosaic 640x512 centred -> 320x256": (640, 512, True, "centred", 1),
     "mosaic 640x512 bilinear -> 640x512": (640, 512, True, "bilinear", 1),
     "mosaic 320x256 superpixel -> 160x128": (320, 256, True, "superpixel", 1),
+    "mosaic 320x256 centred -> 160x128": (320, 256, True, "centred", 1),
     "mosaic 320x256 bilinear -> 320x256": (320, 256, True, "bilinear", 1),
 }
 

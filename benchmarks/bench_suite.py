@@ -76,13 +76,17 @@ def capture_tag(
     size: tuple[int, int] = (320, 256),
     subpixels: int = 1,
     average: int = 1,
+    mosaic: bool = False,
 ) -> str:
     """The cache folder's capture part: ``v24_e20``, ``v24_e20_-10``, ``v24_e20_640x512``,
-    ``v24_e20_ss3`` (3×3 rays per pixel), ``v24_e20_avg16`` (16 frames per image)."""
+    ``v24_e20_ss3`` (3×3 rays per pixel), ``v24_e20_avg16`` (16 frames per image),
+    ``v24_e20_mosaic`` (a mosaic camera of twice the size's raw pixels, superpixel
+    demosaicing)."""
     tag = f"v{views}_e" + "_".join(f"{e:g}" for e in elevations)
     tag = tag if tuple(size) == (320, 256) else tag + f"_{size[0]}x{size[1]}"
     tag = tag if subpixels == 1 else tag + f"_ss{subpixels}"
-    return tag if average == 1 else tag + f"_avg{average}"
+    tag = tag if average == 1 else tag + f"_avg{average}"
+    return tag + "_mosaic" if mosaic else tag
 
 
 def scene_for(
@@ -95,28 +99,34 @@ def scene_for(
     size: tuple[int, int] = (320, 256),
     subpixels: int = 1,
     average: int = 1,
+    mosaic: bool = False,
 ) -> Path:
     """The cached scene folder of ``name`` (simulated on first use); ``max_edge_px``
     goes to ``load_object`` (None: the mesh as it is, cached apart as ``__raw``);
     ``size``: the sensor's width and height in pixels, with the default lens (the
     object fills the same share of a larger frame, so it spans more pixels);
     ``subpixels``: ``SimConfig.subpixels`` (rays per pixel side); ``average``:
-    ``SimConfig.n_average`` (frames averaged per polarizer image)."""
+    ``SimConfig.n_average`` (frames averaged per polarizer image); ``mosaic``: a
+    single-shot mosaic camera (IMX250MZR layout) of ``2 × size`` raw pixels, one ray
+    per raw pixel, demosaiced by super-pixels to ``size`` (the rotating polarizer's
+    field of view, output size and noise per angle image)."""
     from tpmvs.simulate import SimConfig, load_object, simulate_scene
     from tpmvs.simulate.config import Sensor
 
     raw = "__raw" if max_edge_px is None else ""
-    tag = capture_tag(views, elevations, size, subpixels, average)
+    tag = capture_tag(views, elevations, size, subpixels, average, mosaic)
     folder = cache / f"{name}__{tag}{raw}"
     if (folder / "scene.json").is_file():
         return folder
+    raw_size = (2 * int(size[0]), 2 * int(size[1])) if mosaic else tuple(map(int, size))
     config = SimConfig(
-        sensor=Sensor(width=int(size[0]), height=int(size[1])),
+        sensor=Sensor(width=raw_size[0], height=raw_size[1]),
         n_views=views,
         elevation_deg=elevations[0],
         elevations_deg=tuple(elevations) if len(elevations) > 1 else None,
         subpixels=int(subpixels),
         n_average=int(average),
+        thermal_mosaic=bool(mosaic),
     )
     if max_edge_px is not None:  # load_object counts pixels of the 320-wide default camera
         max_edge_px = max_edge_px * 320 / int(size[0])
@@ -189,6 +199,50 @@ def masked_scene(scene_dir: Path, masks: str) -> Path:
         m = M.thermal_mask(s if rule["stokes"] else s[..., 0], **kwargs)
         cv2.imwrite(str(f), np.where(m, 255, 0).astype(np.uint8))
     (tmp / "mask_rule.json").write_text(json.dumps(made_by))
+    shutil.rmtree(folder, ignore_errors=True)
+    tmp.rename(folder)
+    return folder
+
+
+def demosaiced_scene(scene_dir: Path, method: str) -> Path:
+    """The mosaic scene with its polarizer images demosaiced again by ``method`` (a
+    super-pixel-resolution one: ``superpixel`` or ``centred``).
+
+    A superpixel scene's four angle images are the raw frame's pixels rearranged
+    (:func:`tpmvs.polarimetry.mosaic.mosaic` puts them back), so the noisy raw frame is
+    exact and only the demosaicing differs. The copy sits beside the scene as
+    ``<scene>_d<method>``; masks, cameras and ground truth are the scene's."""
+    import shutil
+
+    import tifffile
+
+    from tpmvs.polarimetry.mosaic import demosaic, mosaic
+
+    if method == "superpixel":
+        return scene_dir
+    if method != "centred":
+        raise SystemExit(f"--mosaic {method}: only superpixel and centred are in the suite")
+    meta = json.loads((scene_dir / "scene.json").read_text())
+    mos = meta["modalities"]["thermal"]["mosaic"]
+    layout = tuple(tuple(r) for r in mos["layout"])
+    folder = scene_dir.parent / f"{scene_dir.name}_d{method}"
+    made_by = {"method": method, "s0": "the block's own"}  # centred before 2026-12-22: blurred
+    stamp = folder / "demosaic.json"
+    if stamp.is_file() and json.loads(stamp.read_text()) == made_by:
+        return folder
+    tmp = folder.with_name(folder.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(scene_dir, tmp)
+    angles = [f"{a:03d}" for a in meta["modalities"]["thermal"]["polarizer_angles_deg"]]
+    for v in range(int(meta["modalities"]["thermal"]["views"])):
+        files = [tmp / "thermal" / "images" / f"{v:03d}_{a}.tiff" for a in angles]
+        stack = np.stack([tifffile.imread(f) for f in files], axis=-1)
+        again = demosaic(mosaic(stack, layout), layout, method).images
+        for k, f in enumerate(files):
+            tifffile.imwrite(f, again[..., k].astype(stack.dtype))
+    mos["demosaic"] = method
+    (tmp / "scene.json").write_text(json.dumps(meta, indent=1))
+    (tmp / "demosaic.json").write_text(json.dumps(made_by))
     shutil.rmtree(folder, ignore_errors=True)
     tmp.rename(folder)
     return folder
@@ -446,6 +500,12 @@ def main(argv: list[str] | None = None) -> int:
         "radius 2, every hole filled)",
     )  # fmt: skip
     ap.add_argument(
+        "--mosaic", choices=("superpixel", "centred"), default=None,
+        help="a single-shot mosaic camera instead of the rotating polarizer: 2x --size "
+        "raw pixels (IMX250MZR layout), demosaiced to --size by super-pixels or centred "
+        "super-pixels (tpmvs.polarimetry.mosaic.demosaic)",
+    )  # fmt: skip
+    ap.add_argument(
         "--raw-meshes", action="store_true",
         help="simulate mesh files as they are (no smoothing of coarse meshes; "
         "tpmvs.simulate.load_object's max_edge_px=None)",
@@ -487,7 +547,10 @@ def main(argv: list[str] | None = None) -> int:
         scene_dir = scene_for(
             name, src, cache, args.views, args.elevations,
             None if args.raw_meshes else 2.0, tuple(args.size), args.subpixels, args.average,
+            args.mosaic is not None,
         )  # fmt: skip
+        if args.mosaic:
+            scene_dir = demosaiced_scene(scene_dir, args.mosaic)
         scene_dir = masked_scene(scene_dir, args.masks)
         if args.eval_only:
             if row_path.is_file():

@@ -33,16 +33,60 @@ def _config(**kw) -> SimConfig:
 
 
 @pytest.mark.parametrize("layout", LAYOUTS)
-@pytest.mark.parametrize("method", ["superpixel", "bilinear"])
+@pytest.mark.parametrize("method", ["superpixel", "centred", "bilinear"])
 def test_uniform_polarized_scene_demosaics_to_the_exact_stokes(layout, method):
     stokes = np.array([3.0, 0.4, -0.7])
     angles = np.deg2rad(layout_angles_deg(layout))
     images = np.broadcast_to(polarizer_images_from_stokes(stokes, angles), (8, 10, 4))
     d = demosaic(sample_mosaic(images, layout), layout, method)
     got = stokes_from_polarizer_images(d.images, d.angles_rad)
-    assert d.images.shape == ((4, 5, 4) if method == "superpixel" else (8, 10, 4))
+    assert d.images.shape == ((8, 10, 4) if method == "bilinear" else (4, 5, 4))
     np.testing.assert_allclose(d.angles_rad, angles)
     np.testing.assert_allclose(got, np.broadcast_to(stokes, got.shape), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_centred_demosaic_cancels_a_radiance_gradient(layout):
+    """An unpolarized radiance that changes linearly over the frame. Superpixel
+    demosaicing reads the change as polarization, by the closed form
+    ``I_a = s0(x_a) / 2`` at each sample's own position ``x_a`` (half a raw pixel off
+    the block centre); centred demosaicing recovers ``s1 = s2 = 0`` and ``s0`` at the
+    block centres exactly, away from the frame's border."""
+    H, W = 12, 16
+    v, u = np.mgrid[0:H, 0:W].astype(np.float64)
+    s0 = lambda u, v: 7.0 + 0.3 * u - 0.2 * v  # noqa: E731
+    raw = s0(u, v) / 2
+    angles = np.deg2rad(layout_angles_deg(layout))
+    inner = (slice(1, -1), slice(1, -1))
+    cu, cv = np.meshgrid(2 * np.arange(W // 2) + 0.5, 2 * np.arange(H // 2) + 0.5)
+    got = stokes_from_polarizer_images(demosaic(raw, layout, "centred").images, angles)
+    np.testing.assert_allclose(got[inner][..., 0], s0(cu, cv)[inner], atol=1e-12)
+    np.testing.assert_allclose(got[inner][..., 1:], 0.0, atol=1e-12)
+    # the naive per-sample reference for superpixel: each angle at its own position
+    sp = demosaic(raw, layout, "superpixel").images
+    cells = sorted((layout[r][c] % 180.0, r, c) for r in range(2) for c in range(2))
+    ref = np.stack([s0(cu - 0.5 + c, cv - 0.5 + r) / 2 for _, r, c in cells], -1)
+    np.testing.assert_allclose(sp, ref, atol=1e-12)
+    false = stokes_from_polarizer_images(sp, angles)[..., 1:]
+    # the false polarization it makes: 0.255 (|∇s0| / √2) for the two layouts whose
+    # orthogonal pairs sit on diagonals, 0.141 for the third; a DoLP of 2–4 %
+    assert np.hypot(*np.moveaxis(false, -1, 0)).min() > 0.1
+
+
+@pytest.mark.parametrize("layout", LAYOUTS)
+def test_centred_is_the_block_mean_of_bilinear_with_the_blocks_own_s0(layout):
+    """Away from the border, centred demosaicing's ``s1, s2`` are those of the mean
+    over each 2×2 block of bilinear demosaicing's four values (an independent
+    construction of the same interpolant), and its ``s0`` is superpixel's, for any
+    frame."""
+    raw = np.random.default_rng(3).normal(size=(10, 14))
+    d = demosaic(raw, layout, "centred")
+    c = stokes_from_polarizer_images(d.images, d.angles_rad)
+    b = demosaic(raw, layout, "bilinear").images.reshape(5, 2, 7, 2, 4).mean(axis=(1, 3))
+    b = stokes_from_polarizer_images(b, d.angles_rad)
+    sp = stokes_from_polarizer_images(demosaic(raw, layout, "superpixel").images, d.angles_rad)
+    np.testing.assert_allclose(c[1:-1, 1:-1, 1:], b[1:-1, 1:-1, 1:], atol=1e-12)
+    np.testing.assert_allclose(c[..., 0], sp[..., 0], atol=1e-12)  # everywhere
 
 
 def test_sample_mosaic_keeps_each_pixels_own_angle():
@@ -138,17 +182,19 @@ def test_ifov_error_appears_at_edges_only():
     assert np.median(err[on & ~edge]) < 0.05 * np.median(err[on & mixed])
 
 
-def test_simulated_mosaic_scene_validates(tmp_path):
+@pytest.mark.parametrize("method", ["bilinear", "centred"])
+def test_simulated_mosaic_scene_validates(tmp_path, method):
     from tpmvs.data import load_scene, validate_scene
     from tpmvs.simulate import simulate_scene
 
     mesh = load_object("sphere", size_m=0.1)
-    config = _config(n_views=2, netd_K=0.04, mosaic_demosaic="bilinear", counts14=True)
+    config = _config(n_views=2, netd_K=0.04, mosaic_demosaic=method, counts14=True)
     simulate_scene(mesh, tmp_path / "s", config, progress=False)
     scene = load_scene(tmp_path / "s")
     th = scene.thermal
-    assert (th.width, th.height) == (SMALL.width, SMALL.height)
-    assert th.meta["mosaic"]["demosaic"] == "bilinear"
+    f = 1 if method == "bilinear" else 2
+    assert (th.width, th.height) == (SMALL.width // f, SMALL.height // f)
+    assert th.meta["mosaic"]["demosaic"] == method
     np.testing.assert_allclose(np.rad2deg(th.angles_rad), [0, 45, 90, 135])
     assert validate_scene(tmp_path / "s") == []
 

@@ -38,8 +38,9 @@ class CameraSpec:
         extinction_ratio: polarizer extinction ratio (Tmax/Tmin), None for ideal.
         layout: mosaic layout of ``"mosaic"`` cameras: ``"IMX250MZR"`` or 2×2 angles
             in degrees, ``layout[row][col]``.
-        demosaic: ``"superpixel"`` (the camera lives at half the raw resolution) or
-            ``"bilinear"`` (full resolution), for ``"mosaic"`` cameras.
+        demosaic: ``"superpixel"`` (the camera lives at half the raw resolution),
+            ``"centred"`` (the same, every angle interpolated to the super-pixel's
+            centre) or ``"bilinear"`` (full resolution), for ``"mosaic"`` cameras.
         image_units: what the written images hold (e.g. ``"counts"``).
         calibration_board: the board its intrinsics are calibrated from.
         mask_level: where threshold masks cut between the room's level (0) and the

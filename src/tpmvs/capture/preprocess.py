@@ -30,7 +30,7 @@ def demosaic_frame(
     """Demosaic a division-of-focal-plane frame (``layout``: a name or 2×2 degrees).
 
     Returns:
-        ``(H/2, W/2, 4)`` (superpixel) or ``(H, W, 4)`` (bilinear) images and their
+        ``(H/2, W/2, 4)`` (superpixel, centred) or ``(H, W, 4)`` (bilinear) images and their
         ``(4,)`` polarizer angles (radians, ascending).
     """
     from tpmvs.polarimetry import demosaic

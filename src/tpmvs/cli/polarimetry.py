@@ -70,10 +70,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--method",
-        choices=("superpixel", "bilinear"),
+        choices=("superpixel", "centred", "bilinear"),
         default="superpixel",
-        help="demosaicing of a raw mosaic: 2x2 super-pixels at half resolution, or "
-        "bilinear at full resolution (default: superpixel)",
+        help="demosaicing of a raw mosaic: 2x2 super-pixels at half resolution, the same "
+        "with every angle interpolated to the block centre (centred), or bilinear at "
+        "full resolution (default: superpixel)",
     )
     p.add_argument(
         "--extinction-ratio",

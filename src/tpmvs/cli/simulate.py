@@ -236,10 +236,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     g.add_argument(
         "--demosaic",
-        choices=("superpixel", "bilinear"),
+        choices=("superpixel", "centred", "bilinear"),
         default=None,
-        help="superpixel: one pixel per 2x2 block (half resolution); bilinear: every angle "
-        "interpolated to every pixel (default: superpixel)",
+        help="superpixel: one pixel per 2x2 block (half resolution); centred: the same "
+        "pixels, every angle interpolated to the block centre (no false polarization "
+        "from a radiance gradient); bilinear: every angle interpolated to every pixel "
+        "(default: superpixel)",
     )
     g.add_argument(
         "--seed",

@@ -28,8 +28,8 @@ def check_mosaic_entry(
     """Report every fault of ``entry["mosaic"]`` (absent: nothing to check).
 
     Checks the layout (2×2, four different angles mod 180°), the demosaicing
-    (``superpixel`` or ``bilinear``), the raw size (even; half of it is the image
-    size for ``superpixel``, all of it for ``bilinear``) and that
+    (``superpixel``, ``centred`` or ``bilinear``), the raw size (even; half of it is
+    the image size for ``superpixel`` and ``centred``, all of it for ``bilinear``) and that
     ``polarizer_angles_deg``, where given, are the layout's four angles.
     """
     from tpmvs.polarimetry.mosaic import DEMOSAIC_METHODS, layout_angles_deg, parse_layout
@@ -55,7 +55,7 @@ def check_mosaic_entry(
     ):
         rep.error(jpath, f"{name}.raw_width and raw_height must be even pixel counts, got {raw}")
     elif method in DEMOSAIC_METHODS:
-        f = 2 if method == "superpixel" else 1
+        f = 1 if method == "bilinear" else 2
         if (raw[0], raw[1]) != (f * width, f * height):
             rep.error(
                 jpath,

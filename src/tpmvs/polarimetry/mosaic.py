@@ -51,6 +51,28 @@ def _bilinear(plane: np.ndarray, r: int, c: int) -> np.ndarray:
     return num / den
 
 
+CENTRED_NOISE_SHARE = float(np.sqrt(9**2 + 3**2 + 3**2 + 1**2) / 16)
+"""Noise std of a ``centred`` angle image, as a share of the raw pixels' (0.625): each
+is a weighted sum of four independent raw pixels. Its ``s0`` keeps the raw noise."""
+
+
+def _centred(plane: np.ndarray, r: int, c: int) -> np.ndarray:
+    """``(H/2, W/2)`` values of the samples at rows r::2, columns c::2, interpolated
+    to every block centre: the block's own sample weighs 9/16, the nearest samples
+    across the block's two far sides 3/16 each, the one across its far corner 1/16.
+    At the frame's border the missing neighbour is the sample itself mirrored
+    across the centre, i.e. the block's own (no extrapolation)."""
+    own = plane[r::2, c::2]
+    h, w = own.shape
+    # the block centre lies towards row 1 - r and column 1 - c from the sample
+    dr, dc = (1 if r == 0 else -1), (1 if c == 0 else -1)
+    rows = np.clip(np.arange(h) + dr, 0, h - 1)
+    cols = np.clip(np.arange(w) + dc, 0, w - 1)
+    across_r, across_c = own[rows], own[:, cols]
+    corner = own[rows][:, cols]
+    return (9 * own + 3 * across_r + 3 * across_c + corner) / 16.0
+
+
 def demosaic(
     raw: Any,
     layout: Sequence[Sequence[float]] = IMX250MZR_LAYOUT,
@@ -62,12 +84,25 @@ def demosaic(
         raw: ``(H, W)`` raw frame (any real dtype; H and W even).
         layout: 2×2 polarizer angles in degrees, ``layout[row][col]``.
         method: ``"superpixel"`` (each 2×2 block → one pixel; no interpolation,
-            images ``(H/2, W/2, 4)``, pixel centres at block centres) or
-            ``"bilinear"`` (full resolution ``(H, W, 4)``, native samples kept).
+            images ``(H/2, W/2, 4)``, pixel centres at block centres),
+            ``"centred"`` (the same pixels, but every angle interpolated to the block
+            centre from its own samples, see below) or ``"bilinear"`` (full
+            resolution ``(H, W, 4)``, native samples kept).
 
-    Returns:
-        :class:`Demosaiced` ``(images float64, angles_rad)``, channels sorted by
-        angle mod π ascending (0°, 45°, 90°, 135° for the default layout).
+    A super-pixel's four samples lie half a raw pixel from its centre, each on its own
+    side. Where the radiance changes across the block, ``superpixel`` reads that
+    change as polarization: to first order the false ``(s1, s2)`` is the gradient of
+    ``s0`` times the samples' offsets (14° of mean AoLP error at edges, 2° inside,
+    noise-free, ``benchmarks/results/mosaic.md``). ``centred`` takes each angle at the
+    block centre by bilinear interpolation of its own lattice (weights 9/16, 3/16,
+    3/16, 1/16 on the four nearest samples of that angle; the mean over the block of
+    ``bilinear``'s four values). The four interpolants are point reflections of one
+    another, so a linear change of radiance cancels in ``s1`` and ``s2``: the
+    first-order false polarization is gone. The intensity is not interpolated: all
+    four images are shifted by one common amount so that ``s0`` is the block's own,
+    as with ``superpixel`` (a common shift moves ``s0`` only, for four angles 45°
+    apart). Masks, temperatures and edges in ``s0`` stay as sharp as the sensor's
+    blocks; only the polarization spans 2×2 super-pixels.
     """
     x = np.asarray(raw.detach().cpu() if hasattr(raw, "detach") else raw)
     if x.ndim != 2:
@@ -83,8 +118,13 @@ def demosaic(
         planes = [x[r::2, c::2] for _, r, c in cells]
     elif method == "bilinear":
         planes = [_bilinear(x, r, c) for _, r, c in cells]
+    elif method == "centred":
+        planes = [_centred(x, r, c) for _, r, c in cells]
+        own = np.mean([x[r::2, c::2] for _, r, c in cells], axis=0)  # s0 / 2 of the block
+        shift = own - np.mean(planes, axis=0)
+        planes = [p + shift for p in planes]
     else:
-        raise InputError("method", f"must be 'superpixel' or 'bilinear', got {method!r}")
+        raise InputError("method", f"must be one of {', '.join(DEMOSAIC_METHODS)}, got {method!r}")
     angles = np.deg2rad([a for a, _, _ in cells])
     return Demosaiced(np.stack(planes, axis=-1), angles)
 
@@ -104,7 +144,7 @@ def mosaic(images: Any, layout: Sequence[Sequence[float]] = IMX250MZR_LAYOUT) ->
 
 
 LAYOUT_NAMES: dict[str, tuple[tuple[int, int], tuple[int, int]]] = {"IMX250MZR": IMX250MZR_LAYOUT}
-DEMOSAIC_METHODS = ("superpixel", "bilinear")
+DEMOSAIC_METHODS = ("superpixel", "centred", "bilinear")
 
 
 def parse_layout(layout: Any, name: str = "layout") -> tuple[tuple[float, float], ...]:

@@ -202,6 +202,11 @@ class TrainConfig:
     """``none`` or ``reliability`` (``tpmvs.recon.reliability.aolp_reliability`` weights)."""
     reliability_noise: float | None = None
     """Noise level handed to ``aolp_reliability`` (s0 units); None: its default."""
+    mosaic_ifov: float = 0.0
+    """Mosaic (division-of-focal-plane) scenes only, with ``tsc_weighting="reliability"``:
+    a pixel whose s0 changes across its 3×3 neighbourhood by ``q`` times its polarized
+    magnitude keeps ``1 / (1 + q / mosaic_ifov)`` of its weight
+    (:func:`tpmvs.recon.reliability.ifov_factor`); 0: off."""
     phase: str = "emission"
     """Emission- or reflection-dominated AoLP (``tpmvs.recon.phase``): ``emission``
     (AoLP = φ everywhere, the paper), ``scene`` (one phase per scene from the object's

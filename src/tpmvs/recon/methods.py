@@ -146,7 +146,9 @@ class TSCMethod(Method):
         )
         self.weights = None
         if config.tsc_weighting == "reliability":
-            self.weights = reliability_maps(modality, views, config.reliability_noise)
+            self.weights = reliability_maps(
+                modality, views, config.reliability_noise, config.mosaic_ifov
+            )
         elif config.tsc_weighting != "none":
             raise InputError(
                 "tsc_weighting", f"use 'none' or 'reliability', got {config.tsc_weighting!r}"
@@ -211,16 +213,15 @@ class TSCMethod(Method):
             return None
         weights, noise_s0 = self.weights, None
         if modality.images is not None and modality.angles_rad is not None:
-            from tpmvs.recon import reliability as rel
-
             try:
-                sigma_i = image_noise(modality)
-                noise_s0 = rel.stokes_noise_std(sigma_i, modality.angles_rad)[0]
+                noise_s0 = stokes_noise(modality)[0]
             except InputError:  # fewer than 4 angles, empty masks: no noise estimate
                 noise_s0 = None
         if weights is None:
             try:
-                weights = reliability_maps(modality, views, config.reliability_noise)
+                weights = reliability_maps(
+                    modality, views, config.reliability_noise, config.mosaic_ifov
+                )
             except InputError:
                 weights = None
         w = None if weights is None else weights.detach().cpu().numpy()
@@ -339,11 +340,35 @@ def image_noise(modality) -> float:
     return rel.estimate_image_noise(images, angles, masks)
 
 
-def reliability_maps(modality, views: ViewSet, noise: float | None) -> torch.Tensor:
+def stokes_noise(modality) -> tuple[float, float]:
+    """Noise std of ``s0`` and of ``s1``/``s2`` of the modality's Stokes images, from
+    :func:`image_noise` through the Stokes fit
+    (:func:`tpmvs.recon.reliability.stokes_noise_std`).
+
+    A mosaic demosaiced ``centred`` interpolates each angle (its noise falls to
+    :data:`~tpmvs.polarimetry.mosaic.CENTRED_NOISE_SHARE` of the raw pixels', which
+    is what the misfit measures) but keeps each block's own ``s0``, whose noise is
+    the raw pixels'.
+    """
+    from tpmvs.recon import reliability as rel
+
+    s0, s12 = rel.stokes_noise_std(image_noise(modality), modality.angles_rad)
+    if ((modality.meta or {}).get("mosaic") or {}).get("demosaic") == "centred":
+        from tpmvs.polarimetry.mosaic import CENTRED_NOISE_SHARE
+
+        s0 /= CENTRED_NOISE_SHARE
+    return s0, s12
+
+
+def reliability_maps(
+    modality, views: ViewSet, noise: float | None, mosaic_ifov: float = 0.0
+) -> torch.Tensor:
     """``(V, H, W)`` TSC weights from ``tpmvs.recon.reliability.aolp_reliability``.
 
     ``noise`` is the std of ``s1``/``s2``; None estimates it from the misfit of
-    the Stokes model of the polarizer images (needs 4 or more angles).
+    the Stokes model of the polarizer images (needs 4 or more angles). For a scene
+    whose entry has a ``mosaic`` record, a ``mosaic_ifov`` > 0 multiplies the weights
+    by :func:`tpmvs.recon.reliability.ifov_factor` (``TrainConfig.mosaic_ifov``).
     """
     from tpmvs.recon import reliability as rel
 
@@ -356,10 +381,12 @@ def reliability_maps(modality, views: ViewSet, noise: float | None) -> torch.Ten
                 "give it: the scene has no images at 4+ "
                 "polarizer angles to estimate the noise from",
             )
-        sigma_i = image_noise(modality)
-        noise = rel.stokes_noise_std(sigma_i, modality.angles_rad)[1]
+        noise = stokes_noise(modality)[1]
     st = torch.as_tensor(modality.stokes, device=views.K.device, dtype=views.K.dtype)
-    return rel.aolp_reliability(st, float(noise)).to(views.K.dtype)
+    weights = rel.aolp_reliability(st, float(noise)).to(views.K.dtype)
+    if mosaic_ifov and (modality.meta or {}).get("mosaic"):
+        weights = weights * rel.ifov_factor(st, float(mosaic_ifov)).to(weights.dtype)
+    return weights
 
 
 METHODS: dict[str, type[Method]] = {"tpmvs": TSCMethod}

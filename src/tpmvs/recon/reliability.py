@@ -131,6 +131,43 @@ def aolp_reliability(
     return 1 / (1 + var / std0_rad**2)
 
 
+def ifov_factor(stokes: torch.Tensor, scale: float) -> torch.Tensor:
+    """Share of a mosaic pixel's TSC weight its AoLP keeps, given how much the
+    radiance changes around it.
+
+    The four samples of a super-pixel see four points of the scene, so where s0
+    changes across the block the demosaiced ``(s1, s2)`` holds a false part that is
+    not noise and does not average out: at first order the gradient of s0 times the
+    samples' offsets (which ``demosaic(..., "centred")`` cancels), beyond it the
+    steps at contours. Its size follows ``D``, the range of s0 over the pixel's
+    3×3 neighbourhood; what matters is ``q = D / |s12|``. The factor is
+    ``1 / (1 + q / scale)``: a pixel whose s0 changes by ``scale`` times its polarized
+    magnitude keeps half its weight. On spot's mosaic scene the mean resultant
+    length of the AoLP error, binned by ``q``, falls that way with ``scale ≈ 30``
+    (0.96 at q ≈ 1.5, 0.64 at q ≈ 15, 0.47 beyond 20; ``benchmarks/results/mosaic.md``).
+
+    Args:
+        stokes: ``(..., H, W, 3)`` measured Stokes images.
+        scale: ``q`` at which the factor is ½; must be > 0.
+
+    Returns:
+        ``(..., H, W)`` factors in (0, 1]; 1 where s0 is flat.
+    """
+    if not scale > 0:
+        raise InputError("scale", f"must be positive, got {scale}")
+    stokes = torch.as_tensor(stokes)
+    if stokes.ndim < 3 or stokes.shape[-1] != 3:
+        raise InputError("stokes", f"must be (..., H, W, 3), got {tuple(stokes.shape)}")
+    s0 = stokes[..., 0]
+    lead = s0.shape[:-2]
+    x = s0.reshape(-1, 1, *s0.shape[-2:])
+    hi = torch.nn.functional.max_pool2d(x, 3, stride=1, padding=1)
+    lo = -torch.nn.functional.max_pool2d(-x, 3, stride=1, padding=1)
+    D = (hi - lo).reshape(*lead, *s0.shape[-2:])
+    m = torch.hypot(stokes[..., 1], stokes[..., 2])
+    return 1.0 / (1.0 + D / (scale * m.clamp_min(1e-30)))
+
+
 def _design(angles_rad) -> np.ndarray:
     a = np.asarray(angles_rad, dtype=np.float64).reshape(-1)
     if len(a) < 3 or not np.all(np.isfinite(a)):

@@ -583,7 +583,9 @@ def _write_confidence(run: Run, out: Path, mesh) -> None:
         from tpmvs.recon.methods import reliability_maps
 
         try:  # needs the image noise: images at 4+ angles, or reliability_noise
-            weights = reliability_maps(run.modality, run.views, run.cfg.reliability_noise)
+            weights = reliability_maps(
+                run.modality, run.views, run.cfg.reliability_noise, run.cfg.mosaic_ifov
+            )
         except InputError:
             weights = None  # every view that sees a vertex counts in full (sin²θ)
     conf = vertex_confidence(

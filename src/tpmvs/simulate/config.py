@@ -202,7 +202,8 @@ class SimConfig:
     mosaic_layout: tuple[tuple[float, float], tuple[float, float]] = ((90.0, 45.0), (135.0, 0.0))
     """Polarizer angle, degrees, of the sub-pixel at (row, column) of each 2x2 super-pixel."""
     mosaic_demosaic: str = "superpixel"
-    """Raw mosaic -> polarizer images: ``superpixel`` (half resolution) or ``bilinear``."""
+    """Raw mosaic -> polarizer images: ``superpixel`` (half resolution), ``centred`` (half
+    resolution, every angle interpolated to the super-pixel's centre) or ``bilinear``."""
 
     def __post_init__(self) -> None:
         # (ok, rule) per field; NaN fails every comparison, so it is refused too

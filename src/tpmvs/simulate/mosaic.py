@@ -13,6 +13,8 @@ pixel), then demosaicing (:func:`tpmvs.polarimetry.mosaic.demosaic`):
 
 * ``"superpixel"``: each 2×2 block → one pixel at the block centre; the scene's
   camera has half the raw resolution, ``f' = f/2``, ``c' = (c − ½)/2``;
+* ``"centred"``: the same pixels and camera, each angle interpolated to the block
+  centre from its own samples (no first-order false polarization);
 * ``"bilinear"``: each angle interpolated to every pixel; the scene's camera is the
   raw one.
 

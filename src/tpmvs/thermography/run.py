@@ -17,7 +17,7 @@ import numpy as np
 import trimesh
 
 from tpmvs.data.types import Scene
-from tpmvs.errors import SceneError
+from tpmvs.errors import InputError, SceneError
 from tpmvs.recon.reliability import estimate_image_noise, stokes_noise_std
 from tpmvs.thermography.estimate import (
     ThermographyConfig,
@@ -37,11 +37,23 @@ def image_noise(scene: Scene, rad: Radiometry, s0: np.ndarray) -> tuple[float, f
     """Noise of s0 and of s1/s2 in radiance, and how it was found.
 
     With ≥ 4 polarizer angles: the misfit of the Stokes model over the object
-    pixels of up to 6 views (:func:`tpmvs.recon.reliability.estimate_image_noise`).
+    pixels of up to 6 views (:func:`tpmvs.recon.reliability.estimate_image_noise`);
+    for a mosaic camera, whose four samples of a block see four points, that of the
+    background far from the object (:func:`tpmvs.recon.methods.stokes_noise`).
     Otherwise the spread of the background's s0 (uniform environment).
     """
     m = scene.thermal
-    if m.images is not None and m.angles_rad is not None and len(m.angles_rad) >= 4:
+    four = m.images is not None and m.angles_rad is not None and len(m.angles_rad) >= 4
+    if four and (m.meta or {}).get("mosaic"):
+        from tpmvs.recon.methods import stokes_noise
+
+        try:
+            s0s, s1s = stokes_noise(m)
+        except InputError:
+            s0s = 0.0
+        if s0s > 0:
+            return s0s * rad.gain, s1s * rad.gain, "Stokes-model misfit of the background"
+    elif four:
         pick = np.linspace(0, m.n_views - 1, min(6, m.n_views)).round().astype(int)
         sigma = estimate_image_noise(m.images[pick], m.angles_rad, m.masks[pick]) * rad.gain
         if sigma > 0:
