@@ -2,6 +2,7 @@
 
     python benchmarks/bench_mosaic.py aolp [--mesh PATH] [--views 24] [--netd K] [--noisy SCENE ...]
     python benchmarks/bench_mosaic.py table NAME=SCENE:RUN ...
+    python benchmarks/bench_mosaic.py figure SCENE [--view 0] [--out PNG]
 
 ``aolp``: simulates (in memory, noise-free unless ``--netd``) the object seen by the
 rotating polarizer (320×256) and by mosaic sensors (640×512 and 320×256 raw; superpixel,
@@ -152,6 +153,54 @@ def run_table(args: argparse.Namespace) -> None:
         )
 
 
+def aolp_error_map(stokes, mask, normals_world, camera) -> np.ndarray:
+    """``(H, W)`` AoLP error (degrees) against the GT normal's azimuth; NaN off the
+    object."""
+    ncam = normals_world @ camera.R.T
+    phi = np.arctan2(ncam[..., 1], ncam[..., 0]) % np.pi
+    d = np.abs(np.asarray(aolp(stokes), np.float64) - phi) % np.pi
+    return np.where(mask, np.rad2deg(np.minimum(d, np.pi - d)), np.nan)
+
+
+def run_figure(args: argparse.Namespace) -> None:
+    """One view of a superpixel mosaic scene: the AoLP error of superpixel and of
+    centred demosaicing of the same raw frame, side by side."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tpmvs.data import load_scene
+    from tpmvs.polarimetry.mosaic import demosaic, mosaic
+
+    scene = load_scene(args.scene)
+    th, v = scene.thermal, args.view
+    mos = (th.meta or {}).get("mosaic") or {}
+    if mos.get("demosaic") != "superpixel":
+        raise SystemExit(f"{args.scene}: needs a superpixel mosaic scene (its raw frame)")
+    layout = tuple(tuple(r) for r in mos["layout"])
+    raw = mosaic(np.asarray(th.images[v], np.float64), layout)
+    mask, nw, cam = np.asarray(th.masks[v], bool), scene.gt.thermal_normals[v], th.cameras[v]
+    maps = {}
+    for method in ("superpixel", "centred"):
+        d = demosaic(raw, layout, method)
+        st = stokes_from_polarizer_images(d.images, d.angles_rad)
+        maps[method] = aolp_error_map(st, mask, nw, cam)
+    rows, cols = np.where(mask)
+    pad = 6
+    crop = (slice(max(rows.min() - pad, 0), rows.max() + pad + 1),
+            slice(max(cols.min() - pad, 0), cols.max() + pad + 1))  # fmt: skip
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.2), constrained_layout=True)
+    for ax, (method, e) in zip(axes, maps.items()):
+        im = ax.imshow(e[crop], cmap="magma", vmin=0, vmax=30, interpolation="nearest")
+        ax.set_title(f"{method}: mean {np.nanmean(e):.1f}°, median {np.nanmedian(e):.1f}°")
+        ax.set_axis_off()
+    fig.colorbar(im, ax=axes, shrink=0.8, label="AoLP error against the true azimuth (°)")
+    fig.suptitle(f"{Path(args.scene).name}, view {v}: one raw mosaic frame, two demosaicings")
+    fig.savefig(args.out, dpi=110)
+    print(f"wrote {args.out}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -166,6 +215,11 @@ def main() -> None:
     t = sub.add_parser("table", help="reconstruction metrics beside AoLP errors")
     t.add_argument("runs", nargs="+", metavar="NAME=SCENE:RUN", help="a row")
     t.set_defaults(func=run_table)
+    f = sub.add_parser("figure", help="AoLP error maps of superpixel and centred demosaicing")
+    f.add_argument("scene", help="a superpixel mosaic scene (bench_suite.py --mosaic superpixel)")
+    f.add_argument("--view", type=int, default=0, help="view index (default 0)")
+    f.add_argument("--out", default="mosaic_centred.png", help="PNG to write")
+    f.set_defaults(func=run_figure)
     args = ap.parse_args()
     args.func(args)
 

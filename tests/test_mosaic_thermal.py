@@ -28,7 +28,10 @@ SMALL = Sensor(width=96, height=80, pitch_um=40.0)  # raw array; same field of v
 
 
 def _config(**kw) -> SimConfig:
+    """The mosaic camera; superpixel demosaicing (the sensor's samples as they are)
+    unless ``kw`` says otherwise."""
     base = dict(n_views=1, netd_K=0.0, sensor=SMALL, thermal_mosaic=True)
+    base["mosaic_demosaic"] = "superpixel"
     return SimConfig(**(base | kw))
 
 
@@ -285,6 +288,7 @@ def test_capture_thermal_mosaic_is_demosaiced_after_offsets(tmp_path):
     stokes = _thermal_mosaic_capture(tmp_path, layout)
     capture = load_capture(tmp_path)
     assert capture.thermal.kind == "mosaic"
+    assert capture.thermal.demosaic == "centred"  # the thermal camera's default
     images, angles = P.thermal_frames(capture, 0, P.Radiometry(), (8, 6))
     np.testing.assert_allclose(np.rad2deg(angles), [0, 45, 90, 135])
     got = stokes_from_polarizer_images(images, angles)
@@ -351,7 +355,7 @@ def test_cli_mosaic_default_gives_the_default_image_size(tmp_path):
     assert (th.width, th.height) == (320, 256)  # super-pixels of a 640x512 raw sensor
     assert th.meta["mosaic"] == {
         "layout": [[90.0, 45.0], [135.0, 0.0]],
-        "demosaic": "superpixel",
+        "demosaic": "centred",
         "raw_width": 640,
         "raw_height": 512,
     }

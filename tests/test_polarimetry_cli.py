@@ -8,7 +8,12 @@ import pytest
 import tifffile
 
 from tpmvs.cli.main import main
-from tpmvs.polarimetry import mosaic, polarizer_images_from_stokes
+from tpmvs.polarimetry import (
+    demosaic,
+    mosaic,
+    polarizer_images_from_stokes,
+    stokes_from_polarizer_images,
+)
 
 RNG = np.random.default_rng(2)
 
@@ -51,13 +56,19 @@ def test_raw_mosaic_with_mask(tmp_path):
     raw = np.round(mosaic(polarizer_images_from_stokes(s, quad))).astype(np.uint16)
     cv2.imwrite(str(tmp_path / "raw.png"), raw)
     out = tmp_path / "out"
-    assert main(["polarimetry", str(tmp_path / "raw.png"), "--out", str(out), "--mask", "hot"]) == 0
+    argv = ["polarimetry", str(tmp_path / "raw.png"), "--mask", "hot"]
+    assert main([*argv, "--out", str(out), "--method", "superpixel"]) == 0
     data = np.load(out / "stokes.npz")
     np.testing.assert_allclose(data["stokes"], s, atol=1.5)  # raw was rounded to integers
     m, block, grown = data["mask"], np.zeros((20, 24), bool), np.zeros((20, 24), bool)
     block[5:15, 6:18], grown[4:16, 5:19] = True, True
     assert m[6:14, 7:17].all() and not m[~grown].any()
     assert (m & block).sum() / (m | block).sum() > 0.85
+    # the default demosaicing is centred: the library's, on the same frame
+    assert main([*argv, "--out", str(tmp_path / "c")]) == 0
+    d = demosaic(raw.astype(np.float64), method="centred")
+    c = np.load(tmp_path / "c" / "stokes.npz")["stokes"]
+    np.testing.assert_allclose(c, stokes_from_polarizer_images(d.images, d.angles_rad), atol=1e-6)
 
 
 def test_mask_level_moves_the_cut(tmp_path, capsys):

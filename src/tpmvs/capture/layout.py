@@ -38,9 +38,11 @@ class CameraSpec:
         extinction_ratio: polarizer extinction ratio (Tmax/Tmin), None for ideal.
         layout: mosaic layout of ``"mosaic"`` cameras: ``"IMX250MZR"`` or 2×2 angles
             in degrees, ``layout[row][col]``.
-        demosaic: ``"superpixel"`` (the camera lives at half the raw resolution),
-            ``"centred"`` (the same, every angle interpolated to the super-pixel's
-            centre) or ``"bilinear"`` (full resolution), for ``"mosaic"`` cameras.
+        demosaic: for ``"mosaic"`` cameras, ``"centred"`` (the thermal camera's
+            default: the camera lives at half the raw resolution, every angle
+            interpolated to the super-pixel's centre), ``"superpixel"`` (the visible
+            camera's default: the same pixels, each angle where its sample lies) or
+            ``"bilinear"`` (full resolution).
         image_units: what the written images hold (e.g. ``"counts"``).
         calibration_board: the board its intrinsics are calibrated from.
         mask_level: where threshold masks cut between the room's level (0) and the
@@ -115,7 +117,10 @@ def _camera(d: Any, name: str) -> CameraSpec:
     level = d.get("mask_level", DEFAULT_LEVEL)
     if isinstance(level, bool) or not isinstance(level, (int, float)) or not 0 < level < 1:
         raise InputError(f"{name}.mask_level", f"must lie in (0, 1), got {level!r}")
-    layout, demosaic = d.get("layout", "IMX250MZR"), d.get("demosaic", "superpixel")
+    # centred for the thermal camera (benchmarks/results/mosaic.md); the visible images
+    # are stored in [0, 1], and interpolation may overshoot a saturated sensor's range
+    default = "centred" if name == "thermal" else "superpixel"
+    layout, demosaic = d.get("layout", "IMX250MZR"), d.get("demosaic", default)
     if kind == "mosaic":
         _check_mosaic(name, layout, demosaic)
     board = d.get("calibration_board")

@@ -148,7 +148,9 @@ def visible_images(
         files = list_images(folder)
         if not files:
             raise SceneError(folder, "no raw visible frames")
-        images, angles = demosaic_frame(read_stack(files, str(folder)), spec.layout, spec.demosaic)
+        raw = read_stack(files, str(folder))
+        _check_bits(raw, full, files[0])  # the sensor's values (interpolation may overshoot)
+        images, angles = demosaic_frame(raw, spec.layout, spec.demosaic)
         where = files[0]
     else:
         groups = angle_frames(folder, spec.angles_deg)
@@ -158,12 +160,17 @@ def visible_images(
         angles = np.deg2rad(spec.angles_deg)
         where = groups[spec.angles_deg[0]][0]
     _check_size(images[..., 0], size, where)
-    if images.max() > full:
+    if spec.kind != "mosaic":
+        _check_bits(images, full, where)
+    return images / full, np.asarray(angles, np.float64)
+
+
+def _check_bits(values: np.ndarray, full: float, where) -> None:
+    if values.max() > full:
         raise SceneError(
             where,
-            f"has values up to {images.max():.0f} > 2^bits - 1 = {full:.0f}; set visible.bits",
+            f"has values up to {values.max():.0f} > 2^bits - 1 = {full:.0f}; set visible.bits",
         )
-    return images / full, np.asarray(angles, np.float64)
 
 
 def correct_extinction(

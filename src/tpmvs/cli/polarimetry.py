@@ -70,11 +70,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--method",
-        choices=("superpixel", "centred", "bilinear"),
-        default="superpixel",
-        help="demosaicing of a raw mosaic: 2x2 super-pixels at half resolution, the same "
-        "with every angle interpolated to the block centre (centred), or bilinear at "
-        "full resolution (default: superpixel)",
+        choices=("centred", "superpixel", "bilinear"),
+        default="centred",
+        help="demosaicing of a raw mosaic: 2x2 super-pixels at half resolution with every "
+        "angle interpolated to the block centre (centred), the same with each angle "
+        "where it was sampled (superpixel), or bilinear at full resolution (default: "
+        "centred)",
     )
     p.add_argument(
         "--extinction-ratio",

@@ -238,10 +238,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--demosaic",
         choices=("superpixel", "centred", "bilinear"),
         default=None,
-        help="superpixel: one pixel per 2x2 block (half resolution); centred: the same "
-        "pixels, every angle interpolated to the block centre (no false polarization "
-        "from a radiance gradient); bilinear: every angle interpolated to every pixel "
-        "(default: superpixel)",
+        help="centred: one pixel per 2x2 block (half resolution), every angle "
+        "interpolated to the block centre (no false polarization from a radiance "
+        "gradient); superpixel: the same pixels, each angle where it was sampled; "
+        "bilinear: every angle interpolated to every pixel (default: centred)",
     )
     g.add_argument(
         "--seed",

@@ -201,9 +201,10 @@ class SimConfig:
     rotating polarizer (``sensor`` is then the raw array; ``angles_deg`` is not used)."""
     mosaic_layout: tuple[tuple[float, float], tuple[float, float]] = ((90.0, 45.0), (135.0, 0.0))
     """Polarizer angle, degrees, of the sub-pixel at (row, column) of each 2x2 super-pixel."""
-    mosaic_demosaic: str = "superpixel"
-    """Raw mosaic -> polarizer images: ``superpixel`` (half resolution), ``centred`` (half
-    resolution, every angle interpolated to the super-pixel's centre) or ``bilinear``."""
+    mosaic_demosaic: str = "centred"
+    """Raw mosaic -> polarizer images: ``centred`` (half resolution, every angle
+    interpolated to the super-pixel's centre), ``superpixel`` (half resolution, each
+    angle where its sample lies) or ``bilinear``."""
 
     def __post_init__(self) -> None:
         # (ok, rule) per field; NaN fails every comparison, so it is refused too
