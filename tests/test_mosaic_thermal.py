@@ -76,7 +76,7 @@ def test_centred_demosaic_cancels_a_radiance_gradient(layout):
     assert np.hypot(*np.moveaxis(false, -1, 0)).min() > 0.1
 
 
-@pytest.mark.parametrize("layout", LAYOUTS)
+@pytest.mark.parametrize("layout", [*LAYOUTS, ((0, 30), (90, 120))])  # and angles not 45° apart
 def test_centred_is_the_block_mean_of_bilinear_with_the_blocks_own_s0(layout):
     """Away from the border, centred demosaicing's ``s1, s2`` are those of the mean
     over each 2×2 block of bilinear demosaicing's four values (an independent

@@ -100,9 +100,9 @@ def demosaic(
     another, so a linear change of radiance cancels in ``s1`` and ``s2``: the
     first-order false polarization is gone. The intensity is not interpolated: all
     four images are shifted by one common amount so that ``s0`` is the block's own,
-    as with ``superpixel`` (a common shift moves ``s0`` only, for four angles 45°
-    apart). Masks, temperatures and edges in ``s0`` stay as sharp as the sensor's
-    blocks; only the polarization spans 2×2 super-pixels.
+    as with ``superpixel`` (a common shift is the s0 column of the Stokes fit, so it
+    moves ``s0`` only). Masks, temperatures and edges in ``s0`` stay as sharp as the
+    sensor's blocks; only the polarization spans 2×2 super-pixels.
     """
     x = np.asarray(raw.detach().cpu() if hasattr(raw, "detach") else raw)
     if x.ndim != 2:
@@ -120,8 +120,12 @@ def demosaic(
         planes = [_bilinear(x, r, c) for _, r, c in cells]
     elif method == "centred":
         planes = [_centred(x, r, c) for _, r, c in cells]
-        own = np.mean([x[r::2, c::2] for _, r, c in cells], axis=0)  # s0 / 2 of the block
-        shift = own - np.mean(planes, axis=0)
+        # the least-squares s0 of the four angles is row 0 of the fit's pseudo-inverse;
+        # adding ½ Δs0 to every image is A·(Δs0, 0, 0): it moves s0 by Δs0, s1 and s2 not
+        a2 = 2 * np.deg2rad([a for a, _, _ in cells])
+        row0 = np.linalg.pinv(0.5 * np.stack([np.ones(4), np.cos(a2), np.sin(a2)], -1))[0]
+        own = sum(w * x[r::2, c::2] for w, (_, r, c) in zip(row0, cells))
+        shift = 0.5 * (own - sum(w * p for w, p in zip(row0, planes)))
         planes = [p + shift for p in planes]
     else:
         raise InputError("method", f"must be one of {', '.join(DEMOSAIC_METHODS)}, got {method!r}")
