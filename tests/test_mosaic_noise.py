@@ -38,7 +38,9 @@ def test_scene_noise_estimate_matches_the_simulated_noise(tmp_path, mosaic):
     from tpmvs.data import load_scene
 
     sensor = Sensor(width=128, height=104, pitch_um=30.0)
-    config = SimConfig(n_views=2, sensor=sensor, thermal_mosaic=mosaic, seed=1)
+    config = SimConfig(
+        n_views=2, sensor=sensor, thermal_mosaic=mosaic, seed=1, mosaic_demosaic="superpixel"
+    )
     simulate_scene(load_object("sphere", size_m=0.1), tmp_path / "s", config, progress=False)
     m = load_scene(tmp_path / "s").thermal
     truth = noise_sigma(config)

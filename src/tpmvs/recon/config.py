@@ -202,11 +202,13 @@ class TrainConfig:
     """``none`` or ``reliability`` (``tpmvs.recon.reliability.aolp_reliability`` weights)."""
     reliability_noise: float | None = None
     """Noise level handed to ``aolp_reliability`` (s0 units); None: its default."""
-    mosaic_ifov: float = 0.0
+    mosaic_ifov: float = 10.0
     """Mosaic (division-of-focal-plane) scenes only, with ``tsc_weighting="reliability"``:
     a pixel whose s0 changes across its 3×3 neighbourhood by ``q`` times its polarized
     magnitude keeps ``1 / (1 + q / mosaic_ifov)`` of its weight
-    (:func:`tpmvs.recon.reliability.ifov_factor`); 0: off."""
+    (:func:`tpmvs.recon.reliability.ifov_factor`); 0: off. 10 was chosen on spot and
+    grooved against 30 and off; on 5 objects not tuned on it gives 0.91× the observed
+    Chamfer of off (``benchmarks/results/mosaic.md``)."""
     phase: str = "emission"
     """Emission- or reflection-dominated AoLP (``tpmvs.recon.phase``): ``emission``
     (AoLP = φ everywhere, the paper), ``scene`` (one phase per scene from the object's
