@@ -142,9 +142,11 @@ def ifov_factor(stokes: torch.Tensor, scale: float) -> torch.Tensor:
     steps at contours. Its size follows ``D``, the range of s0 over the pixel's
     3×3 neighbourhood; what matters is ``q = D / |s12|``. The factor is
     ``1 / (1 + q / scale)``: a pixel whose s0 changes by ``scale`` times its polarized
-    magnitude keeps half its weight. On spot's mosaic scene the mean resultant
-    length of the AoLP error, binned by ``q``, falls that way with ``scale ≈ 30``
-    (0.96 at q ≈ 1.5, 0.64 at q ≈ 15, 0.47 beyond 20; ``benchmarks/results/mosaic.md``).
+    magnitude keeps half its weight. On the suite's mosaic scenes (centred) the mean
+    resultant length of the AoLP error, binned by ``q``, falls that way with ``scale``
+    20–30 on spot (0.96 at q ≈ 1.3, 0.64 at q ≈ 13, 0.49 at q ≈ 26) and about 16 on
+    grooved; trained on, the two preferred 10 (``TrainConfig.mosaic_ifov``,
+    ``benchmarks/results/mosaic.md``).
 
     Args:
         stokes: ``(..., H, W, 3)`` measured Stokes images.
