@@ -207,8 +207,9 @@ class TrainConfig:
     a pixel whose s0 changes across its 3×3 neighbourhood by ``q`` times its polarized
     magnitude keeps ``1 / (1 + q / mosaic_ifov)`` of its weight
     (:func:`tpmvs.recon.reliability.ifov_factor`); 0: off. 10 was chosen on spot and
-    grooved against 30 and off; on 6 objects not tuned on it gives 0.92× the observed
-    Chamfer of off, and better normals on all 6 (``benchmarks/results/mosaic.md``)."""
+    grooved against 30 and off; on the 11 objects of the suite not tuned on it gives
+    0.93× the observed Chamfer of off, and better normals on 10
+    (``benchmarks/results/mosaic.md``)."""
     phase: str = "emission"
     """Emission- or reflection-dominated AoLP (``tpmvs.recon.phase``): ``emission``
     (AoLP = φ everywhere, the paper), ``scene`` (one phase per scene from the object's
