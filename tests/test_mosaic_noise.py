@@ -108,11 +108,11 @@ def test_ifov_factor_weights_only_mosaic_scenes_and_lowers_their_aolp_error(tmp_
     m = load_scene(tmp_path / "s").thermal
     views = ViewSet.from_modality(m, torch.device("cpu"))
     plain = reliability_maps(m, views, None).numpy()
-    weighted = reliability_maps(m, views, None, mosaic_ifov=30.0).numpy()
+    weighted = reliability_maps(m, views, None, mosaic_ifov=10.0).numpy()
     if not mosaic:
         np.testing.assert_array_equal(weighted, plain)
         return
-    factor = rel.ifov_factor(torch.as_tensor(m.stokes, dtype=views.K.dtype), 30.0).numpy()
+    factor = rel.ifov_factor(torch.as_tensor(m.stokes, dtype=views.K.dtype), 10.0).numpy()
     np.testing.assert_allclose(weighted, plain * factor, rtol=1e-6)
     ncam = np.stack([scene.gt.thermal_normals[i] @ m.cameras[i].R.T for i in range(2)])
     phi = np.arctan2(ncam[..., 1], ncam[..., 0]) % np.pi
@@ -120,8 +120,8 @@ def test_ifov_factor_weights_only_mosaic_scenes_and_lowers_their_aolp_error(tmp_
     err = np.minimum(d, np.pi - d)
     # where the azimuth is defined: zenith (from the optical axis) over 20°
     on = np.asarray(m.masks, bool) & np.isfinite(phi) & (np.abs(ncam[..., 2]) < np.cos(0.35))
-    # 0.95 on this small scene, where a third of the object's pixels are edges
-    assert np.average(err[on], weights=weighted[on]) < 0.97 * np.average(err[on], weights=plain[on])
+    # 0.87 with the default scale on this small scene (a third of its pixels are edges)
+    assert np.average(err[on], weights=weighted[on]) < 0.93 * np.average(err[on], weights=plain[on])
 
 
 @pytest.mark.parametrize("method", ["superpixel", "centred"])
