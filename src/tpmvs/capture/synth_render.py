@@ -150,8 +150,10 @@ def render_sphere_stokes(
         from tpmvs.physics.mueller import emission_mueller
 
         theta = np.arccos(cos_t)
-        eps = emission_mueller(theta, eta)[..., 0, 0]
-        excess = (s0_object - s0_background) * eps / (1 - ((eta - 1) / (eta + 1)) ** 2)
+        eps = (
+            emission_mueller(theta, eta)[..., 0, 0] / emission_mueller(np.zeros(()), eta)[..., 0, 0]
+        )
+        excess = (s0_object - s0_background) * eps
         level, polarized = s0_background + excess, excess * emission_dolp(theta, eta)
     st = np.stack([level, polarized * np.cos(2 * phi), polarized * np.sin(2 * phi)], -1)
     bg = np.array([s0_background, 0.0, 0.0])

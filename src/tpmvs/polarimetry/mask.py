@@ -170,7 +170,7 @@ def _relative_emissivity(dolp: np.ndarray, eta: float) -> np.ndarray:
     from tpmvs.physics.mueller import emission_mueller
 
     eps = emission_mueller(emission_zenith_from_dolp(dolp, eta), eta)[..., 0, 0]
-    return eps / (1 - ((eta - 1) / (eta + 1)) ** 2)
+    return eps / emission_mueller(np.zeros(()), eta)[..., 0, 0]
 
 
 def _box_mean(q: np.ndarray, w: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray]:
