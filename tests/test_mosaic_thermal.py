@@ -360,3 +360,35 @@ def test_cli_mosaic_default_gives_the_default_image_size(tmp_path):
         "raw_height": 512,
     }
     np.testing.assert_allclose(th.cameras[0].K[0, 0], 1250.0)  # the Boson 320's 15 mm lens
+
+
+@pytest.mark.parametrize("method", ["superpixel", "centred"])
+def test_visible_mosaic_bit_depth_is_checked_on_the_raw_frame(tmp_path, method):
+    """A raw frame within ``bits`` passes whatever the demosaicing (centred's
+    interpolation may overshoot the sensor's range, the sensor's values do not); a
+    frame beyond it is an error naming the file."""
+    import cv2
+
+    from tpmvs.capture import preprocess as P
+    from tpmvs.capture.layout import load_capture
+
+    rng = np.random.default_rng(0)
+    raw = rng.integers(0, 256, (8, 10)).astype(np.uint16)
+    raw[2:4, 2:4] = 255  # a saturated block beside dark ones: centred reaches 268 here
+    (tmp_path / "views/000/visible").mkdir(parents=True)
+    cv2.imwrite(str(tmp_path / "views/000/visible/000.png"), raw)
+    meta = {
+        "format": "tpmvs-capture/1",
+        "views": 1,
+        "thermal": {"kind": "angles"},
+        "visible": {"kind": "mosaic", "bits": 8, "demosaic": method},
+    }
+    (tmp_path / "capture.json").write_text(json.dumps(meta))
+    images, _ = P.visible_images(load_capture(tmp_path), 0, (5, 4))
+    ref = demosaic(raw.astype(np.float64), method=method).images / 255
+    np.testing.assert_allclose(images, ref, atol=1e-12)
+    raw[0, 0] = 300
+    cv2.imwrite(str(tmp_path / "views/000/visible/000.png"), raw)
+    with pytest.raises(SceneError) as e:
+        P.visible_images(load_capture(tmp_path), 0, (5, 4))
+    assert e.value.path.name == "000.png" and "values up to 300 > 2^bits - 1 = 255" in e.value.fault
