@@ -109,6 +109,8 @@ def test_ifov_factor_weights_only_mosaic_scenes_and_lowers_their_aolp_error(tmp_
     views = ViewSet.from_modality(m, torch.device("cpu"))
     plain = reliability_maps(m, views, None).numpy()
     weighted = reliability_maps(m, views, None, mosaic_ifov=10.0).numpy()
+    with pytest.raises(Exception, match="mosaic_ifov: must be 0 \\(off\\) or positive"):
+        reliability_maps(m, views, None, mosaic_ifov=-1.0)
     if not mosaic:
         np.testing.assert_array_equal(weighted, plain)
         return

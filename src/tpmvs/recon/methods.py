@@ -372,6 +372,8 @@ def reliability_maps(
     """
     from tpmvs.recon import reliability as rel
 
+    if not (np.isfinite(mosaic_ifov) and mosaic_ifov >= 0):
+        raise InputError("mosaic_ifov", f"must be 0 (off) or positive, got {mosaic_ifov!r}")
     if modality.stokes is None:
         raise InputError("tsc_weighting", "'reliability' needs Stokes images in the scene")
     if noise is None:
