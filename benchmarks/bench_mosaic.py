@@ -3,6 +3,7 @@
     python benchmarks/bench_mosaic.py aolp [--mesh PATH] [--views 24] [--netd K] [--noisy SCENE ...]
     python benchmarks/bench_mosaic.py table NAME=SCENE:RUN ...
     python benchmarks/bench_mosaic.py figure SCENE [--view 0] [--out PNG]
+    python benchmarks/bench_mosaic.py speed [--width 640 --height 512]
 
 ``aolp``: simulates (in memory, noise-free unless ``--netd``) the object seen by the
 rotating polarizer (320×256) and by mosaic sensors (640×512 and 320×256 raw; superpixel,
@@ -201,6 +202,23 @@ def run_figure(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}")
 
 
+def run_speed(args: argparse.Namespace) -> None:
+    """Milliseconds per raw frame of each demosaicing (mean of ``--repeat`` calls)."""
+    import time
+
+    from tpmvs.polarimetry.mosaic import DEMOSAIC_METHODS, demosaic
+
+    raw = np.random.default_rng(0).normal(size=(args.height, args.width))
+    print(f"| method | ms per {args.width}x{args.height} raw frame |")
+    print("| --- | --- |")
+    for method in DEMOSAIC_METHODS:
+        demosaic(raw, method=method)  # warm
+        t = time.perf_counter()
+        for _ in range(args.repeat):
+            demosaic(raw, method=method)
+        print(f"| {method} | {1e3 * (time.perf_counter() - t) / args.repeat:.1f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -220,6 +238,11 @@ def main() -> None:
     f.add_argument("--view", type=int, default=0, help="view index (default 0)")
     f.add_argument("--out", default="mosaic_centred.png", help="PNG to write")
     f.set_defaults(func=run_figure)
+    sp = sub.add_parser("speed", help="time of each demosaicing per raw frame")
+    sp.add_argument("--width", type=int, default=640)
+    sp.add_argument("--height", type=int, default=512)
+    sp.add_argument("--repeat", type=int, default=50)
+    sp.set_defaults(func=run_speed)
     args = ap.parse_args()
     args.func(args)
 
