@@ -1,6 +1,7 @@
 """Rotating polarizer against a single-shot thermal mosaic camera on the same object.
 
-    python benchmarks/bench_mosaic.py aolp [--mesh PATH] [--views 24] [--netd K] [--noisy SCENE ...]
+    python benchmarks/bench_mosaic.py aolp [--mesh PATH] [--views 24] [--netd K] [--subpixels S]
+        [--noisy SCENE ...]
     python benchmarks/bench_mosaic.py table NAME=SCENE:RUN ...
     python benchmarks/bench_mosaic.py figure SCENE [--view 0] [--out PNG]
     python benchmarks/bench_mosaic.py speed [--width 640 --height 512]
@@ -106,6 +107,7 @@ def run_aolp(args: argparse.Namespace) -> None:
             thermal_mosaic=mos,
             mosaic_demosaic=dem,
             n_average=n_avg,
+            subpixels=args.subpixels,
         )
         scene = simulate_scene(mesh, None, config, progress=False)
         th = scene.thermal
@@ -114,6 +116,8 @@ def run_aolp(args: argparse.Namespace) -> None:
             stokes = stokes_from_polarizer_images(th.images, th.angles_rad)
         e = aolp_errors(stokes, th.masks, scene.gt.thermal_normals, th.cameras)
         what = f"NETD {1e3 * args.netd:g} mK" if args.netd > 0 else "noise-free"
+        if args.subpixels > 1:
+            what += f", {args.subpixels}x{args.subpixels} rays per pixel"
         print(_row(f"{name}, {what}", th, e, args.views))
     for path in args.noisy:
         from tpmvs.data import load_scene
@@ -229,6 +233,11 @@ def main() -> None:
         "--netd", type=float, default=0.0, help="NETD per frame, K (default 0: noise-free)"
     )
     a.add_argument("--noisy", nargs="*", default=[], help="scene folders to evaluate too")
+    a.add_argument(
+        "--subpixels", type=int, default=1,
+        help="rays per (raw) pixel side (SimConfig.subpixels; default 1): 3 mixes object "
+        "and room in edge pixels as a lens's blur does, for every setup alike",
+    )  # fmt: skip
     a.set_defaults(func=run_aolp)
     t = sub.add_parser("table", help="reconstruction metrics beside AoLP errors")
     t.add_argument("runs", nargs="+", metavar="NAME=SCENE:RUN", help="a row")

@@ -127,6 +127,8 @@ def scene_for(
         subpixels=int(subpixels),
         n_average=int(average),
         thermal_mosaic=bool(mosaic),
+        # the raw frame's pixels as they are: demosaiced_scene() makes the other methods
+        mosaic_demosaic="superpixel",
     )
     if max_edge_px is not None:  # load_object counts pixels of the 320-wide default camera
         max_edge_px = max_edge_px * 320 / int(size[0])
@@ -225,6 +227,11 @@ def demosaiced_scene(scene_dir: Path, method: str) -> Path:
     meta = json.loads((scene_dir / "scene.json").read_text())
     mos = meta["modalities"]["thermal"]["mosaic"]
     layout = tuple(tuple(r) for r in mos["layout"])
+    if mos.get("demosaic", "superpixel") != "superpixel":
+        raise SystemExit(
+            f"{scene_dir}: demosaiced by {mos['demosaic']!r}; the raw frame can only be "
+            "recovered from a superpixel scene (simulate it again)"
+        )
     folder = scene_dir.parent / f"{scene_dir.name}_d{method}"
     made_by = {"method": method, "s0": "the block's own"}  # centred before 2026-12-22: blurred
     stamp = folder / "demosaic.json"

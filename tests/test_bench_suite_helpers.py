@@ -11,7 +11,13 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-from bench_suite import capture_tag, masked_scene, worst_band_recall
+from bench_suite import (
+    capture_tag,
+    demosaiced_scene,
+    masked_scene,
+    scene_for,
+    worst_band_recall,
+)
 from suite_compare import table
 
 
@@ -86,3 +92,31 @@ def test_masked_scene_thresholds_the_images_and_keeps_the_truth(tmp_path):
     stamp.write_text(stamp.read_text().replace("0.5", "0.25"))  # made by another rule
     masked_scene(scene, "level=0.5")
     assert '"level": 0.5' in stamp.read_text()
+
+
+def test_mosaic_scene_is_the_raw_frame_and_centred_is_made_from_it(tmp_path):
+    """``--mosaic``: the cached scene holds the raw frame's samples (superpixel, not
+    the simulator's default), and ``demosaiced_scene(.., "centred")`` gives the images
+    the simulator itself writes with centred demosaicing from the same noisy frame.
+    (The simulator's default became centred on 2026-12-22; a cache made since then
+    was demosaiced twice until the suite asked for superpixel.)"""
+    import numpy as np
+
+    from tpmvs.data.io import load_scene
+    from tpmvs.simulate import Sensor, SimConfig, load_object, simulate_scene
+
+    raw = scene_for("vase", "vase", tmp_path, 2, [20.0], size=(24, 20), mosaic=True)
+    meta = json.loads((raw / "scene.json").read_text())
+    assert meta["modalities"]["thermal"]["mosaic"]["demosaic"] == "superpixel"
+    got = load_scene(demosaiced_scene(raw, "centred")).thermal
+    direct = tmp_path / "direct"
+    sensor = Sensor(width=48, height=40)
+    cfg = SimConfig(n_views=2, sensor=sensor, thermal_mosaic=True, mosaic_demosaic="centred")
+    mesh = load_object("vase", up="y", max_edge_px=2.0 * 320 / 24)
+    simulate_scene(mesh, direct, cfg, progress=False, object_name="vase")
+    want = load_scene(direct).thermal
+    assert np.asarray(got.images).shape == (2, 20, 24, 4)
+    np.testing.assert_allclose(got.images, want.images, rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(got.masks, want.masks)
+    with pytest.raises(SystemExit, match="superpixel scene"):
+        demosaiced_scene(direct, "centred")
