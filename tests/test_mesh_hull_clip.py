@@ -133,3 +133,61 @@ def test_a_bad_hull_margin_is_named(tmp_path, bad):
     cfg = preset("small").replace(epochs=1, steps_per_epoch=1, mesh_hull_px=bad)
     with pytest.raises(InputError, match="mesh_hull_px"):
         reconstruct(scene, tmp_path, cfg)
+
+
+def _thin_part_frame(object_s0: float, room_s0: float):
+    """A disc (in the mask), a one-pixel rod attached to it at 0.3 of the contrast (a
+    part the cut missed), and a blob at 0.8 that does not touch the disc (clutter)."""
+    s0 = np.full((40, 40), room_s0)
+    v, u = np.mgrid[0:40, 0:40]
+    disc = (u - 12) ** 2 + (v - 20) ** 2 <= 36
+    rod = (v == 20) & (u > 12) & (u <= 26)
+    blob = (u - 33) ** 2 + (v - 8) ** 2 <= 4
+    s0[rod & ~disc] = room_s0 + 0.3 * (object_s0 - room_s0)
+    s0[blob] = room_s0 + 0.8 * (object_s0 - room_s0)
+    s0[disc] = object_s0
+    return s0, disc, rod
+
+
+@pytest.mark.parametrize("object_s0, room_s0", [(2.0, 1.0), (0.2, 1.0)])  # hotter, colder
+def test_grown_masks_take_a_thin_part_the_cut_missed_and_leave_clutter_out(object_s0, room_s0):
+    from tpmvs.recon.hull import grown_masks
+
+    s0, disc, rod = _thin_part_frame(object_s0, room_s0)
+    masks = np.stack([disc, np.zeros_like(disc)])  # the second view: an empty mask
+    got = grown_masks(masks, np.stack([s0, s0]), level=0.1)
+    np.testing.assert_array_equal(got[0], disc | rod)  # the rod joins, the blob does not
+    np.testing.assert_array_equal(got[1], masks[1])
+    # above the rod's contrast nothing joins
+    np.testing.assert_array_equal(grown_masks(masks, np.stack([s0, s0]), level=0.4), masks)
+
+
+def test_the_clip_keeps_a_part_that_one_mask_lost(tmp_path):
+    """The sphere's masks with a cap of one view cut away (a part lost under that
+    view's cut), while its s0 still shows the cap: the hull of the plain masks cuts the
+    sphere there, the hull of the grown masks does not."""
+    from tpmvs.recon.hull import grown_masks, signed_distance_maps
+
+    scene = sphere_scene(n_views=8, width=64, height=48, normalized_radius=0.5, fill=0.6)
+    views = ViewSet.from_modality(scene.thermal, dtype=torch.float64)
+    masks = views.masks.cpu().numpy().copy()
+    s0 = np.where(masks, 2.0, 1.0)
+    rows = np.nonzero(masks[0].any(1))[0]
+    lost = masks[0] & (np.arange(masks.shape[1])[:, None] < rows.min() + 4)  # 4 top rows
+    masks[0] &= ~lost
+    s0[0][lost] = 1.5  # half covered: under the mask's cut, over the growth's 0.3
+    d = np.random.default_rng(0).normal(size=(4000, 3))
+    pts = torch.as_tensor(0.5 * d / np.linalg.norm(d, axis=1, keepdims=True))  # on the sphere
+    plain = hull_sdf(pts, views, 1.0, signed_distance_maps(views, masks))
+    grown = hull_sdf(pts, views, 1.0, signed_distance_maps(views, grown_masks(masks, s0)))
+    px = float(views.centers[0].norm() / views.K[0, 0, 0])
+    assert float(plain.max()) > 2 * px  # the plain hull cuts the cap off the sphere
+    assert float(grown.max()) <= 0.0  # every surface point inside the grown hull
+
+
+@pytest.mark.parametrize("bad", [0.0, 1.5, "dim", True, float("nan")])
+def test_a_bad_hull_level_is_named(tmp_path, bad):
+    scene = sphere_scene(n_views=4, width=32, height=24)
+    cfg = preset("small").replace(epochs=1, steps_per_epoch=1, mesh_hull_level=bad)
+    with pytest.raises(InputError, match="mesh_hull_level"):
+        reconstruct(scene, tmp_path, cfg)

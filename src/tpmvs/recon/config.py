@@ -245,6 +245,14 @@ class TrainConfig:
     is 2, and the clip took its observed Chamfer from 0.145 to 0.056 %; on the suite
     (one ring, seed 0) penguin 0.93x, grooved 0.94x, the spindle 0.89x, the other ten
     1.00-1.01x, for 4-5 s more of marching cubes (``benchmarks/results/suite.md``)."""
+    mesh_hull_level: float | None = 0.3
+    """With ``mesh_hull_px``: the clip's silhouettes are the masks grown into every
+    connected pixel whose s0 still shows this share of the object's contrast over the
+    room (:func:`tpmvs.recon.hull.grown_masks`; 0.3 is the cut ``tpmvs ingest`` makes
+    masks with), so a thin part that falls under a mask in some views is not cut off.
+    None: the masks as they are (before 2026-12-25). With 12 + 12 views on two rings
+    and a lens's blur, the plain masks lost the spindle's rod tip (coverage 0.983, the
+    top band's recall 0); grown, it stays (``benchmarks/results/suite.md``)."""
     grid_cell_px: float | None = None
     """With a grid field: the finest level's cell may be at most this many pixels wide
     at the object (the views' median pixel footprint at the origin). Where it is wider,

@@ -69,10 +69,54 @@ def hull_sdf(
     return torch.maximum(cone, sphere)
 
 
-def signed_distance_maps(views: ViewSet) -> torch.Tensor:
-    """``(V, H, W, 1)`` :func:`mask_signed_distance` of every view's mask (a view with
-    an empty mask gives a large positive distance everywhere)."""
-    masks = views.masks.cpu().numpy()
+GROW_LEVEL = 0.3
+"""Default of :func:`grown_masks` (``TrainConfig.mesh_hull_level``): a pixel joins a
+mask if it is connected to it and shows at least this share of the object's contrast
+over the room: the cut ``tpmvs ingest`` makes its masks with
+(``tpmvs.polarimetry.mask.DEFAULT_LEVEL``). A pixel half covered by a thin part
+shows 0.5. At 0.1 a one-pixel halo of blurred edge pixels joined too (130 pixels a
+view on the penguin, against 20 at 0.3), and on a mosaic capture the looser clip let
+sheets back (penguin 1.07×, ``benchmarks/results/suite.md``)."""
+
+
+def grown_masks(masks: np.ndarray, s0: np.ndarray, level: float = GROW_LEVEL) -> np.ndarray:
+    """``(V, H, W)`` each mask grown into the pixels connected to it (4-neighbours)
+    whose intensity still shows at least ``level`` of the object's contrast.
+
+    A mask is a cut: a part narrower than a pixel, or dim at a grazing limb, can fall
+    under it over a long stretch (the spindle's 1 px rod, 36 rows of it in every view
+    of a lower ring, ``benchmarks/results/suite.md``) while ``s0`` still shows it. A
+    visual hull of the masks then cuts that part off. Per view the contrast is
+    ``(s0 − b) / (o − b)``, with ``b`` and ``o`` the medians of ``s0`` outside and
+    inside the mask, so an object colder than the room grows the same way. The
+    growth never leaves the component it starts from: warm clutter that does not
+    touch the object stays out. A view whose mask is empty or full, or whose two
+    medians are equal, keeps its mask.
+
+    Args:
+        masks: ``(V, H, W)`` bool.
+        s0: ``(V, H, W)`` intensity of the same views.
+        level: share of the contrast, in (0, 1].
+    """
+    masks = np.asarray(masks, dtype=bool)
+    s0 = np.asarray(s0, dtype=np.float64)
+    out = masks.copy()
+    for i, (m, img) in enumerate(zip(masks, s0)):
+        if not m.any() or m.all():
+            continue
+        b, o = np.median(img[~m]), np.median(img[m])
+        if not o != b:
+            continue
+        weak = ((img - b) / (o - b)) >= level
+        out[i] = ndimage.binary_propagation(m, mask=weak | m)
+    return out
+
+
+def signed_distance_maps(views: ViewSet, masks: np.ndarray | None = None) -> torch.Tensor:
+    """``(V, H, W, 1)`` :func:`mask_signed_distance` of every view's mask, or of
+    ``masks`` ``(V, H, W)`` in their place (a view with an empty mask gives a large
+    positive distance everywhere)."""
+    masks = views.masks.cpu().numpy() if masks is None else np.asarray(masks, dtype=bool)
     big = float(views.width + views.height)
     maps = np.stack([np.clip(mask_signed_distance(m), -big, big) for m in masks])
     return torch.as_tensor(maps, dtype=views.K.dtype, device=views.K.device)[..., None]

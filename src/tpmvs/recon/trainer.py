@@ -241,6 +241,11 @@ class Run:
         number = isinstance(hull_px, (int, float)) and not isinstance(hull_px, bool)
         if hull_px is not None and not (number and 0 <= hull_px < float("inf")):
             raise InputError("mesh_hull_px", f"must be null or pixels >= 0, got {hull_px!r}")
+        level = cfg.mesh_hull_level
+        number = isinstance(level, (int, float)) and not isinstance(level, bool)
+        if level is not None and not (number and 0 < level <= 1):
+            why = f"must be null or a share of the contrast in (0, 1], got {level!r}"
+            raise InputError("mesh_hull_level", why)
         for name, low in (("carve_neighbours", 3), ("carve_free_views", 0)):
             v = getattr(cfg, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
@@ -539,10 +544,13 @@ def _finish(run: Run, out: Path, config: TrainConfig) -> Path:
         )
     clip = None
     if config.mesh_hull_px is not None:
-        from tpmvs.recon.hull import hull_sdf, signed_distance_maps
+        from tpmvs.recon.hull import grown_masks, hull_sdf, signed_distance_maps
 
         margin, views = float(config.mesh_hull_px), run.views
-        maps = signed_distance_maps(views)
+        masks, stokes = views.masks.cpu().numpy(), getattr(run.modality, "stokes", None)
+        if config.mesh_hull_level is not None and stokes is not None:
+            masks = grown_masks(masks, np.asarray(stokes)[..., 0], config.mesh_hull_level)
+        maps = signed_distance_maps(views, masks)
 
         def clip(x: torch.Tensor) -> torch.Tensor:
             return hull_sdf(x.to(views.K), views, margin, maps)
