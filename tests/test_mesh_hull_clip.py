@@ -162,7 +162,7 @@ def test_grown_masks_take_a_thin_part_the_cut_missed_and_leave_clutter_out(objec
     np.testing.assert_array_equal(grown_masks(masks, np.stack([s0, s0]), level=0.4), masks)
 
 
-def test_the_clip_keeps_a_part_that_one_mask_lost(tmp_path):
+def test_the_clip_keeps_a_part_that_one_mask_lost():
     """The sphere's masks with a cap of one view cut away (a part lost under that
     view's cut), while its s0 still shows the cap: the hull of the plain masks cuts the
     sphere there, the hull of the grown masks does not."""
@@ -183,6 +183,16 @@ def test_the_clip_keeps_a_part_that_one_mask_lost(tmp_path):
     px = float(views.centers[0].norm() / views.K[0, 0, 0])
     assert float(plain.max()) > 2 * px  # the plain hull cuts the cap off the sphere
     assert float(grown.max()) <= 0.0  # every surface point inside the grown hull
+
+
+def test_the_hull_level_default_is_the_mask_cut():
+    """The clip grows its masks at the level `tpmvs ingest` cuts masks at (0.3)."""
+    from tpmvs.polarimetry.mask import DEFAULT_LEVEL
+    from tpmvs.recon.config import TrainConfig
+    from tpmvs.recon.hull import GROW_LEVEL
+
+    assert TrainConfig().mesh_hull_level == GROW_LEVEL == DEFAULT_LEVEL == 0.3
+    assert preset("fast").mesh_hull_level == GROW_LEVEL
 
 
 @pytest.mark.parametrize("bad", [0.0, 1.5, "dim", True, float("nan")])

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from scipy import ndimage
 
+from tpmvs.polarimetry.mask import DEFAULT_LEVEL
 from tpmvs.render.views import ViewSet
 
 
@@ -69,7 +70,7 @@ def hull_sdf(
     return torch.maximum(cone, sphere)
 
 
-GROW_LEVEL = 0.3
+GROW_LEVEL = DEFAULT_LEVEL
 """Default of :func:`grown_masks` (``TrainConfig.mesh_hull_level``): a pixel joins a
 mask if it is connected to it and shows at least this share of the object's contrast
 over the room: the cut ``tpmvs ingest`` makes its masks with
@@ -105,7 +106,7 @@ def grown_masks(masks: np.ndarray, s0: np.ndarray, level: float = GROW_LEVEL) ->
         if not m.any() or m.all():
             continue
         b, o = np.median(img[~m]), np.median(img[m])
-        if not o != b:
+        if not np.isfinite(o - b) or o == b:
             continue
         weak = ((img - b) / (o - b)) >= level
         out[i] = ndimage.binary_propagation(m, mask=weak | m)
