@@ -75,8 +75,8 @@ GROW_LEVEL = DEFAULT_LEVEL
 mask if it is connected to it and shows at least this share of the object's contrast
 over the room: the cut ``tpmvs ingest`` makes its masks with
 (``tpmvs.polarimetry.mask.DEFAULT_LEVEL``). A pixel half covered by a thin part
-shows 0.5. At 0.1 a one-pixel halo of blurred edge pixels joined too (130 pixels a
-view on the penguin, against 20 at 0.3), and on a mosaic capture the looser clip let
+shows 0.5. At 0.1 a one-pixel halo of blurred edge pixels joined too (128–131 pixels
+a view on the penguin, against 15–22 at 0.3), and on a mosaic capture the looser clip let
 sheets back (penguin 1.07×, ``benchmarks/results/suite.md``)."""
 
 
